@@ -1,0 +1,139 @@
+"""PyTorch state dicts <-> flax variables by name.
+
+The models name their flax modules after the reference's module paths, so a variable at
+`('params', 'fnet', 'layer1.0', 'conv1', 'kernel')` is the tensor `fnet.layer1.0.conv1.weight`.  The leaf
+names map as below; conv kernels go from OIHW to HWIO.  Every tensor of the checkpoint must be used,
+be a known alias of a used one (the reference registers `norm3` a second time as `downsample.1`), be a
+`num_batches_tracked` counter, or sit under a prefix the configuration does not use; anything else, and
+anything missing or of the wrong shape, raises `CheckpointMismatchError` listing the keys.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from typing import Any, Callable, Iterable, Mapping
+
+import jax
+import numpy as np
+
+LEAF_TO_TORCH = {"kernel": "weight", "scale": "weight", "bias": "bias", "mean": "running_mean",
+                 "var": "running_var"}
+
+
+class CheckpointMismatchError(ValueError):
+    """The checkpoint does not fit the model: missing, unexpected or mis-shaped tensors (listed)."""
+
+
+@dataclasses.dataclass
+class LoadReport:
+    """What happened to each tensor of a checkpoint."""
+
+    loaded: list[str]
+    aliases: list[str]
+    ignored: list[str]
+    counters: list[str]
+
+
+def torch_key(path: tuple[str, ...]) -> str:
+    """('params', 'fnet', 'conv1', 'kernel') -> 'fnet.conv1.weight'."""
+    *modules, leaf = path[1:]
+    return ".".join([*modules, LEAF_TO_TORCH.get(leaf, leaf)])
+
+
+def reference_alias(key: str) -> str | None:
+    """The key that `key` duplicates in the reference's modules, if any (`downsample.1` is `norm3`)."""
+    alias = re.sub(r"\.downsample\.1\.", ".norm3.", key)
+    return alias if alias != key else None
+
+
+def strip_module_prefix(state_dict: Mapping[str, Any]) -> dict[str, Any]:
+    """Drop DataParallel's `module.` prefix where present."""
+    return {(k[len("module."):] if k.startswith("module.") else k): v for k, v in state_dict.items()}
+
+
+def _to_flax(value: np.ndarray, leaf: str, shape: tuple[int, ...]) -> np.ndarray:
+    value = np.asarray(value)
+    if value.dtype == np.float16 or value.dtype == np.float64:
+        value = value.astype(np.float32)
+    if leaf == "kernel" and value.ndim == 4:
+        value = value.transpose(2, 3, 1, 0)
+    if tuple(value.shape) != tuple(shape):
+        raise ValueError(f"shape {value.shape} (as flax) where the model expects {tuple(shape)}")
+    return value
+
+
+def _path_names(path) -> tuple[str, ...]:
+    return tuple(str(getattr(k, "key", k)) for k in path)
+
+
+def state_dict_to_variables(state_dict: Mapping[str, Any], template: Any, *,
+                            ignore_prefixes: Iterable[str] = (),
+                            alias: Callable[[str], str | None] = reference_alias,
+                            what: str = "checkpoint") -> tuple[Any, LoadReport]:
+    """Fill a variables tree shaped like `template` from a reference state dict.
+
+    Args:
+      state_dict: key -> array under the reference's names (a `module.` prefix is removed).
+      template: the model's variables, or their `jax.eval_shape` structure, giving paths and shapes.
+      ignore_prefixes: key prefixes of modules this configuration never runs (accounted, not loaded).
+      alias: maps a key to the key it duplicates, or None.
+      what: how to name the source in error messages.
+    Returns:
+      `(variables, report)` with numpy float32 leaves.
+    Raises:
+      CheckpointMismatchError: listing missing, unexpected and mis-shaped tensors.
+    """
+    state = strip_module_prefix(state_dict)
+    ignore_prefixes = tuple(ignore_prefixes)
+    leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
+    values, missing, bad_shape, used = [], [], [], set()
+    for path, spec in leaves:
+        names = _path_names(path)
+        key = torch_key(names)
+        if key not in state:
+            missing.append(key)
+            values.append(None)
+            continue
+        used.add(key)
+        try:
+            values.append(_to_flax(state[key], names[-1], spec.shape))
+        except ValueError as err:
+            bad_shape.append(f"{key}: {err}")
+            values.append(None)
+    report = LoadReport(loaded=sorted(used), aliases=[], ignored=[], counters=[])
+    unexpected = []
+    for key in state:
+        if key in used:
+            continue
+        if key.endswith("num_batches_tracked"):
+            report.counters.append(key)
+        elif key.startswith(ignore_prefixes):
+            report.ignored.append(key)
+        elif (target := alias(key)) is not None and target in used:
+            if not np.array_equal(np.asarray(state[key]), np.asarray(state[target])):
+                bad_shape.append(f"{key}: differs from {target}, which it should duplicate")
+            report.aliases.append(key)
+        else:
+            unexpected.append(key)
+    if missing or unexpected or bad_shape:
+        parts = [f"the {what} does not fit this model (is it another architecture or configuration?)"]
+        for title, keys in (("missing", missing), ("unexpected", sorted(unexpected)),
+                            ("mismatched", bad_shape)):
+            if keys:
+                shown = ", ".join(keys[:40]) + (f", ... ({len(keys) - 40} more)" if len(keys) > 40 else "")
+                parts.append(f"{len(keys)} {title}: {shown}")
+        raise CheckpointMismatchError("; ".join(parts))
+    return jax.tree_util.tree_unflatten(treedef, values), report
+
+
+def variables_to_state_dict(variables: Any) -> dict[str, np.ndarray]:
+    """The inverse mapping (flax -> reference names, OIHW kernels), e.g. to export to PyTorch."""
+    out = {}
+    for path, value in jax.tree_util.tree_flatten_with_path(variables)[0]:
+        names = _path_names(path)
+        value = np.asarray(value)
+        if names[-1] == "kernel" and value.ndim == 4:
+            value = value.transpose(3, 2, 0, 1)
+        out[torch_key(names)] = value
+    return out

@@ -1,0 +1,85 @@
+"""`RAFTStereoConfig`: the architecture of a RAFT-Stereo network, under the reference's argument names."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Mapping
+
+NORMS = ("batch", "instance", "group", "none")
+CORR_IMPLEMENTATIONS = ("reg", "alt", "reg_cuda", "alt_cuda")
+
+
+@dataclasses.dataclass(frozen=True)
+class RAFTStereoConfig:
+    """Architecture of RAFT-Stereo (princeton-vl/RAFT-Stereo, `train_stereo.py` arguments).
+
+    The defaults are the released standard checkpoints (`raftstereo-sceneflow.pth`, `-eth3d.pth`,
+    `-middlebury.pth`); `RAFTStereoConfig.realtime()` is `raftstereo-realtime.pth`.
+
+    Attributes:
+      hidden_dims: GRU hidden (and context) channels per level, listed like the reference (index 0 is the
+        coarsest level's input width; all released models use 128 everywhere).
+      n_downsample: the features live at 1/2**n_downsample of the input resolution.
+      n_gru_layers: number of GRU levels (1 to 3) at 1/2**n, 1/2**(n+1), 1/2**(n+2).
+      shared_backbone: the context encoder's trunk also makes the matching features (realtime model).
+      slow_fast_gru: run the coarse GRUs alone before each full update.
+      corr_levels: levels of the correlation pyramid.
+      corr_radius: taps on each side of the current match, per level.
+      context_norm: normalisation of the context encoder: batch, instance, group or none.
+      corr_implementation: the reference's choice of correlation kernel; every choice computes the same
+        values here, it is kept so that reference argument sets round-trip.
+      valid_iters: refinement iterations used at inference when the caller does not say.
+    """
+
+    hidden_dims: tuple[int, ...] = (128, 128, 128)
+    n_downsample: int = 2
+    n_gru_layers: int = 3
+    shared_backbone: bool = False
+    slow_fast_gru: bool = False
+    corr_levels: int = 4
+    corr_radius: int = 4
+    context_norm: str = "batch"
+    corr_implementation: str = "reg"
+    valid_iters: int = 32
+
+    def __post_init__(self):
+        object.__setattr__(self, "hidden_dims", tuple(int(d) for d in self.hidden_dims))
+        if len(self.hidden_dims) != 3:
+            raise ValueError(f"hidden_dims must list 3 widths like the reference, got {self.hidden_dims}")
+        if not 1 <= self.n_gru_layers <= 3:
+            raise ValueError(f"n_gru_layers must be 1, 2 or 3, got {self.n_gru_layers}")
+        if not 0 <= self.n_downsample <= 3:
+            raise ValueError(f"n_downsample must be 0..3, got {self.n_downsample}")
+        if self.context_norm not in NORMS:
+            raise ValueError(f"context_norm must be one of {NORMS}, got {self.context_norm!r}")
+        if self.corr_implementation not in CORR_IMPLEMENTATIONS:
+            raise ValueError(
+                f"corr_implementation must be one of {CORR_IMPLEMENTATIONS}, got {self.corr_implementation!r}")
+        if self.corr_levels < 1 or self.corr_radius < 0:
+            raise ValueError(f"corr_levels must be >= 1 and corr_radius >= 0, got {self.corr_levels}, "
+                             f"{self.corr_radius}")
+
+    @property
+    def downsample_factor(self) -> int:
+        """Pixels of input per pixel of the feature maps (2**n_downsample)."""
+        return 2 ** self.n_downsample
+
+    @property
+    def corr_channels(self) -> int:
+        return self.corr_levels * (2 * self.corr_radius + 1)
+
+    @classmethod
+    def realtime(cls) -> "RAFTStereoConfig":
+        """The configuration of `raftstereo-realtime.pth` (7 iterations at test time)."""
+        return cls(shared_backbone=True, n_downsample=3, n_gru_layers=2, slow_fast_gru=True, valid_iters=7)
+
+    @classmethod
+    def from_reference_args(cls, mapping: Mapping[str, Any] | Any) -> "RAFTStereoConfig":
+        """Build from the reference's arguments (a dict or an `argparse.Namespace`); other keys are ignored."""
+        if not isinstance(mapping, Mapping):
+            mapping = vars(mapping)
+        names = {field.name for field in dataclasses.fields(cls)}
+        return cls(**{key: value for key, value in mapping.items() if key in names})
+
+    def replace(self, **changes) -> "RAFTStereoConfig":
+        return dataclasses.replace(self, **changes)

@@ -1,0 +1,39 @@
+"""The reference's `ResidualBlock` (core/extractor.py), NHWC."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+from rgbnir_jax.models.layers import conv2d, norm2d
+
+
+class ResidualBlock(nn.Module):
+    """conv3x3(stride) -> norm -> relu -> conv3x3 -> norm -> relu, plus a shortcut; relu of the sum.
+
+    The shortcut is conv1x1(stride) -> norm (`downsample.0`, `norm3`) when the stride or width changes.
+    Group norm uses `planes // 8` groups.  (N, H, W, in_planes) -> (N, H / stride, W / stride, planes).
+    """
+
+    in_planes: int
+    planes: int
+    norm_fn: str = "group"
+    stride: int = 1
+    train: bool = False
+    dtype: Any = jnp.float32
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        norm = lambda name: norm2d(self.norm_fn, groups=self.planes // 8, train=self.train, dtype=self.dtype,
+                                   name=name)
+        y = conv2d(self.planes, 3, stride=self.stride, dtype=self.dtype, name="conv1")(x)
+        y = nn.relu(norm("norm1")(y))
+        y = conv2d(self.planes, 3, dtype=self.dtype, name="conv2")(y)
+        y = nn.relu(norm("norm2")(y))
+        if self.stride != 1 or self.in_planes != self.planes:
+            x = conv2d(self.planes, 1, stride=self.stride, dtype=self.dtype, name="downsample.0")(x)
+            x = norm("norm3")(x)
+        return nn.relu(x + y)

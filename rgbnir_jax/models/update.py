@@ -1,0 +1,146 @@
+"""The update operator: motion encoder, ConvGRUs, flow and mask heads (the reference's core/update.py)."""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+from rgbnir_jax.models.layers import conv2d
+from rgbnir_jax.models.upsample import pool2x, resize_align_corners
+
+
+class ConvWeights(nn.Module):
+    """The `kernel` (k, k, in, out) and `bias` of a conv, for layers that combine several convs in one call."""
+
+    features: int
+    kernel_size: int
+    in_features: int
+
+    @nn.compact
+    def __call__(self):
+        k = self.kernel_size
+        kernel = self.param("kernel", nn.initializers.lecun_normal(), (k, k, self.in_features, self.features))
+        bias = self.param("bias", nn.initializers.zeros, (self.features,))
+        return kernel, bias
+
+
+def _conv(x, kernel, bias):
+    pad = kernel.shape[0] // 2
+    y = jax.lax.conv_general_dilated(x, kernel.astype(x.dtype), (1, 1), ((pad, pad), (pad, pad)),
+                                     dimension_numbers=("NHWC", "HWIO", "NHWC"))
+    return y + bias.astype(x.dtype)
+
+
+class ConvGRU(nn.Module):
+    """`z = sig(convz[h, x] + cz); r = sig(convr[h, x] + cr); q = tanh(convq[r h, x] + cq)`;
+    `h' = (1 - z) h + z q`.  convz and convr run as one convolution (same input)."""
+
+    hidden_dim: int
+    input_dim: int
+    dtype: Any = jnp.float32
+
+    @nn.compact
+    def __call__(self, h, cz, cr, cq, *x_list):
+        x = jnp.concatenate(x_list, axis=-1) if len(x_list) > 1 else x_list[0]
+        in_dim = self.hidden_dim + self.input_dim
+        kz, bz = ConvWeights(self.hidden_dim, 3, in_dim, name="convz")()
+        kr, br = ConvWeights(self.hidden_dim, 3, in_dim, name="convr")()
+        kq, bq = ConvWeights(self.hidden_dim, 3, in_dim, name="convq")()
+        hx = jnp.concatenate([h, x], axis=-1)
+        zr = _conv(hx, jnp.concatenate([kz, kr], axis=-1), jnp.concatenate([bz, br]))
+        z = jax.nn.sigmoid(zr[..., : self.hidden_dim] + cz)
+        r = jax.nn.sigmoid(zr[..., self.hidden_dim:] + cr)
+        q = jnp.tanh(_conv(jnp.concatenate([r * h, x], axis=-1), kq, bq) + cq)
+        return (1 - z) * h + z * q
+
+
+class BasicMotionEncoder(nn.Module):
+    """Correlation features (36 ch) and flow (2 ch) -> 128 motion features (the last 2 are the flow)."""
+
+    dtype: Any = jnp.float32
+
+    @nn.compact
+    def __call__(self, flow: jax.Array, corr: jax.Array) -> jax.Array:
+        c = lambda f, k, name: conv2d(f, k, dtype=self.dtype, name=name)
+        cor = nn.relu(c(64, 1, "convc1")(corr))
+        cor = nn.relu(c(64, 3, "convc2")(cor))
+        flo = nn.relu(c(64, 7, "convf1")(flow))
+        flo = nn.relu(c(64, 3, "convf2")(flo))
+        out = nn.relu(c(128 - 2, 3, "conv")(jnp.concatenate([cor, flo], axis=-1)))
+        return jnp.concatenate([out, flow], axis=-1)
+
+
+class FlowHead(nn.Module):
+    """conv3x3 -> 256, relu, conv3x3 -> 2 (`flow_head.conv1`, `flow_head.conv2`)."""
+
+    dtype: Any = jnp.float32
+
+    @nn.compact
+    def __call__(self, x):
+        x = nn.relu(conv2d(256, 3, dtype=self.dtype, name="conv1")(x))
+        return conv2d(2, 3, dtype=self.dtype, name="conv2")(x)
+
+
+class MaskHead(nn.Module):
+    """conv3x3 -> 256, relu, conv1x1 -> `features` (`mask.0`, `mask.2`)."""
+
+    features: int
+    dtype: Any = jnp.float32
+
+    @nn.compact
+    def __call__(self, x):
+        x = nn.relu(conv2d(256, 3, dtype=self.dtype, name="0")(x))
+        return conv2d(self.features, 1, dtype=self.dtype, name="2")(x)
+
+
+class BasicMultiUpdateBlock(nn.Module):
+    """One refinement step over `n_gru_layers` GRU levels, finest first (`net[0]` at 1/2**n_downsample).
+
+    `net` and `inp` are lists per level; `inp[i]` is the (cz, cr, cq) triple of that level.  Flags choose
+    which GRUs run (the slow-fast schedule runs the coarse ones alone first).
+    """
+
+    hidden_dims: Sequence[int]
+    n_gru_layers: int
+    n_downsample: int
+    dtype: Any = jnp.float32
+
+    def setup(self):
+        hd, n = self.hidden_dims, self.n_gru_layers
+        self.encoder = BasicMotionEncoder(self.dtype)
+        self.gru08 = ConvGRU(hd[2], 128 + hd[1] * (n > 1), self.dtype)
+        self.gru16 = ConvGRU(hd[1], hd[0] * (n == 3) + hd[2], self.dtype)
+        self.gru32 = ConvGRU(hd[0], hd[1], self.dtype)
+        self.flow_head = FlowHead(self.dtype)
+        self.mask = MaskHead(9 * 4 ** self.n_downsample, self.dtype)
+
+    def __call__(self, net, inp, corr=None, flow=None, *, iter08=True, iter16=True, iter32=True):
+        net = list(net)
+        n = self.n_gru_layers
+        if iter32:
+            net[2] = self.gru32(net[2], *inp[2], pool2x(net[1]))
+        if iter16:
+            if n > 2:
+                up = resize_align_corners(net[2], net[1].shape[1], net[1].shape[2])
+                net[1] = self.gru16(net[1], *inp[1], pool2x(net[0]), up)
+            else:
+                net[1] = self.gru16(net[1], *inp[1], pool2x(net[0]))
+        if iter08:
+            motion = self.encoder(flow, corr)
+            if n > 1:
+                up = resize_align_corners(net[1], net[0].shape[1], net[0].shape[2])
+                net[0] = self.gru08(net[0], *inp[0], motion, up)
+            else:
+                net[0] = self.gru08(net[0], *inp[0], motion)
+        return net
+
+    def delta_flow(self, net0: jax.Array) -> jax.Array:
+        """(N, h, w) x-update of the flow from the finest hidden state (the y-update is discarded)."""
+        return self.flow_head(net0)[..., 0].astype(jnp.float32)
+
+    def upsample_mask(self, net0: jax.Array) -> jax.Array:
+        """(N, h, w, 9 * 4**n_downsample) convex-upsampling logits, scaled by 0.25 like the reference."""
+        return 0.25 * self.mask(net0)

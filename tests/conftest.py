@@ -1,0 +1,56 @@
+"""Shared test helpers: where `../shared` lives and how a missing fixture is treated.
+
+Tests find the shared folder through `$RGBNIR_SHARED`, else `../shared` beside the checkout.  Without it a
+test that needs it skips with the reason; under CI (`CI=true`) a missing fixture is a failure, never a skip.
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+
+import numpy as np
+import pytest
+
+REPO_ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def shared_root() -> pathlib.Path:
+    env = os.environ.get("RGBNIR_SHARED")
+    return pathlib.Path(env) if env else REPO_ROOT.parent / "shared"
+
+
+def require_shared(relative: str) -> pathlib.Path:
+    """Path of `relative` under the shared folder; skip (or fail under CI) when it is missing."""
+    path = shared_root() / relative
+    if not path.exists():
+        message = f"shared file {path} is missing (set RGBNIR_SHARED to the shared folder)"
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail(message)
+        pytest.skip(message)
+    return path
+
+
+def load_fixture(name: str) -> dict[str, np.ndarray]:
+    """All arrays of `fixtures/<name>.npz` in a dict."""
+    with np.load(require_shared(f"fixtures/{name}.npz")) as data:
+        return {key: data[key] for key in data.files}
+
+
+def fixture_state_dict(fixture: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The checkpoint tensors of a fixture, under their released key names, float16 widened to float32."""
+    prefix = "state_dict/"
+    out = {}
+    for key, value in fixture.items():
+        if key.startswith(prefix):
+            out[key[len(prefix):]] = value.astype(np.float32) if value.dtype == np.float16 else value
+    return out
+
+
+def nchw_to_nhwc(x: np.ndarray) -> np.ndarray:
+    return np.moveaxis(np.asarray(x), 1, -1)
+
+
+@pytest.fixture(scope="session")
+def shared() -> pathlib.Path:
+    return require_shared("")
