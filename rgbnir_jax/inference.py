@@ -7,6 +7,7 @@ from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from rgbnir_jax.config import RAFTStereoConfig
 from rgbnir_jax.models.raft_stereo import RAFTStereo, raft_stereo_forward
@@ -23,10 +24,18 @@ def make_disparity_fn(config: RAFTStereoConfig, iters: int, *, compute_dtype: An
     `left`, `right`: (N, H, W, 3), uint8 or float in 0..255, any H and W (edge-padded to multiples of 32,
     split evenly, and cropped back).  Returns float32 positive disparity in pixels (= -flow): (N, H, W), or
     (iters, N, H, W) with `all_predictions`.  Values are not checked inside (they cannot be under `jit`);
-    `StereoModel` validates before calling.  Compiles once per input shape.
+    `StereoModel` validates before calling.  Compiles once per input shape; the same function (and its
+    compilations) is returned for equal arguments.
     """
     iters = check_iters(iters)
-    model = RAFTStereo(config, dtype=parse_compute_dtype(compute_dtype))
+    dtype_name = jnp.dtype(parse_compute_dtype(compute_dtype)).name
+    return _compiled_disparity_fn(config, iters, dtype_name, bool(all_predictions))
+
+
+@functools.lru_cache(maxsize=32)
+def _compiled_disparity_fn(config: RAFTStereoConfig, iters: int, dtype_name: str, all_predictions: bool):
+    """One jitted function per architecture and setting, shared by every model (and its compile cache)."""
+    model = RAFTStereo(config, dtype=jnp.dtype(dtype_name))
 
     @jax.jit
     def disparity_fn(variables, left, right):
@@ -68,7 +77,8 @@ class StereoModel:
         left = as_image_batch(left, "left")
         right = as_image_batch(right, "right")
         check_same_shape(left, right, "left", "right")
-        return left, right
+        # One dtype into the compiled program, so uint8 and float inputs share it.
+        return jnp.asarray(left, jnp.float32), jnp.asarray(right, jnp.float32)
 
     def disparity(self, left, right, iters: int | None = None) -> jax.Array:
         """Disparity of the left view, float32 (N, H, W), positive, in pixels.
@@ -109,8 +119,35 @@ def variable_shapes(config: RAFTStereoConfig) -> Any:
 
 
 def init_variables(config: RAFTStereoConfig, seed: int = 0) -> Any:
-    """Freshly initialised variables for `config`."""
-    model = RAFTStereo(config)
-    size = 2 ** (config.n_downsample + 3)
-    x = jnp.zeros((1, size, size, 3), jnp.float32)
-    return jax.jit(model.init)(jax.random.PRNGKey(seed), x, x)
+    """Freshly initialised variables for `config`, drawn like the reference's initialisation.
+
+    Encoder convolutions get He-normal weights (fan-out, as `nn.init.kaiming_normal_(mode='fan_out')` in
+    the reference's encoders); every other convolution PyTorch's default, uniform in +-1/sqrt(fan_in) for
+    weights and biases; norms start at scale 1, bias 0, running mean 0 and variance 1.  Leaves are filled
+    one by one from the traced structure, so nothing large is compiled.
+    """
+    leaves, treedef = jax.tree_util.tree_flatten_with_path(variable_shapes(config))
+    rng = np.random.default_rng(seed)
+    values = []
+    kernels = {}
+    for path, spec in leaves:
+        names = [str(getattr(k, "key", k)) for k in path]
+        leaf, module = names[-1], "/".join(names[1:-1])
+        if leaf == "kernel":
+            kh, kw, cin, cout = spec.shape
+            if names[1] in ("fnet", "cnet", "conv2"):
+                std = (2.0 / (kh * kw * cout)) ** 0.5
+                value = std * rng.standard_normal(spec.shape, np.float32)
+            else:
+                bound = 1.0 / (kh * kw * cin) ** 0.5
+                value = rng.uniform(-bound, bound, spec.shape).astype(np.float32)
+            kernels[module] = kh * kw * cin
+        elif leaf == "bias" and names[0] == "params" and module in kernels and names[1] not in ("fnet", "cnet"):
+            bound = 1.0 / kernels[module] ** 0.5
+            value = rng.uniform(-bound, bound, spec.shape).astype(np.float32)
+        elif leaf in ("scale", "var"):
+            value = np.ones(spec.shape, np.float32)
+        else:
+            value = np.zeros(spec.shape, np.float32)
+        values.append(jnp.asarray(value))
+    return jax.tree_util.tree_unflatten(treedef, values)

@@ -149,6 +149,7 @@ def raft_stereo_forward(model: RAFTStereo, variables, image1: jax.Array, image2:
 
     def step(carry, _):
         net, x1 = carry
+        x1 = jax.lax.stop_gradient(x1)  # the reference detaches coords1 at the start of every iteration
         corr = lookup_corr(pyramid, x1, cfg.corr_radius).astype(model.dtype)
         flow_x = (x1 - x0).astype(model.dtype)
         flow = jnp.stack([flow_x, jnp.zeros_like(flow_x)], axis=-1)
