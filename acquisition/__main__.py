@@ -1,0 +1,125 @@
+"""Command line: `python -m acquisition capture ...`, `... recover DIR` and `... verify DIR`.
+
+  python -m acquisition capture --simulate --frames 40 --jitter-ms 2 --drop 0.05 --seed 0 --out DIR
+  python -m acquisition capture --simulate --interactive --out DIR     # r / space: record, q: quit
+  python -m acquisition capture --genicam-cti PRODUCER.cti --left-serial S1 --right-serial S2 \
+      --ouster-host os1.local --calibration calib.npz --out DIR                                # needs rgbnir-jax[hardware]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import sys
+
+from acquisition.capture import run_capture
+from acquisition.storage import SequenceWriter, recover_sequence
+from acquisition.sync import FrameSynchroniser
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m acquisition", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    cap = sub.add_parser("capture", help="capture a sequence in the released dataset layout")
+    cap.add_argument("--out", required=True, help="sequence folder (created; an existing one is continued)")
+    cap.add_argument("--simulate", action="store_true", help="use the simulated rig instead of hardware")
+    cap.add_argument("--frames", type=int, default=None, help="triggers to fire (default: 40 simulated, else until q/Ctrl-C)")
+    cap.add_argument("--fps", type=float, default=10.0, help="trigger rate, Hz")
+    cap.add_argument("--jitter-ms", type=float, default=0.0, help="simulated peak-to-peak timestamp jitter, ms")
+    cap.add_argument("--drop", type=float, default=0.0, help="simulated probability an image is lost")
+    cap.add_argument("--clock-offset-ms", type=float, default=0.0, help="simulated right-camera clock offset, ms")
+    cap.add_argument("--drift-ppm", type=float, default=0.0, help="simulated right-camera clock drift, ppm")
+    cap.add_argument("--scene", choices=("render", "pattern"), default="render",
+                     help="simulated images: the synthetic renderer (JAX) or fast numpy patterns")
+    cap.add_argument("--size", type=int, nargs=2, default=(120, 160), metavar=("H", "W"), help="simulated image size")
+    cap.add_argument("--seed", type=int, default=0)
+    cap.add_argument("--tolerance-ms", type=float, default=1.0, help="largest spread of the four timestamps, ms")
+    cap.add_argument("--lidar-bound-ms", type=float, default=50.0, help="largest |LiDAR - frame| time, ms")
+    cap.add_argument("--frames-per-file", type=int, default=100, help="frames per HDF5 file (0: one storage.hdf5)")
+    cap.add_argument("--interactive", action="store_true", help="r/space toggles recording, q quits")
+    cap.add_argument("--genicam-cti", help="GenTL producer (.cti) for the cameras")
+    cap.add_argument("--left-serial", help="serial number of the left camera")
+    cap.add_argument("--right-serial", help="serial number of the right camera")
+    cap.add_argument("--ouster-host", help="hostname or IP of the Ouster LiDAR")
+    cap.add_argument("--calibration", help="calibration .npz (StereoCalibration.to_attrs()) for hardware capture")
+    rec = sub.add_parser("recover", help="remove what an interrupted capture left (hidden files, orphan frames)")
+    rec.add_argument("out")
+    ver = sub.add_parser("verify", help="check that every stored frame is complete and readable")
+    ver.add_argument("out")
+    return parser
+
+
+def _source(args):
+    if args.simulate:
+        from acquisition.frame_sources import make_frame_source
+        from acquisition.simulated import RigSettings, SimulatedRig
+
+        frames = args.frames if args.frames is not None else (None if args.interactive else 40)
+        settings = RigSettings(triggers=frames, fps=args.fps, clock_offset_ms=args.clock_offset_ms,
+                               drift_ppm=args.drift_ppm, jitter_ms=args.jitter_ms, drop=args.drop,
+                               seed=args.seed, realtime=args.interactive)
+        rig = SimulatedRig(settings, make_frame_source(args.scene, args.size[0], args.size[1], args.seed))
+        return rig, rig.calibration()
+    if not (args.genicam_cti and args.left_serial and args.right_serial and args.ouster_host and args.calibration):
+        raise SystemExit("hardware capture needs --genicam-cti, --left-serial, --right-serial, --ouster-host and "
+                         "--calibration (or use --simulate)")
+    from acquisition.drivers.rig import hardware_rig
+
+    try:
+        return hardware_rig(args.genicam_cti, args.left_serial, args.right_serial, args.ouster_host,
+                            args.calibration, triggers=args.frames)
+    except ImportError as error:
+        raise SystemExit(str(error)) from error
+
+
+def capture(args) -> int:
+    if args.frames is not None and args.frames < 0:
+        raise SystemExit(f"--frames must be >= 0, got {args.frames}")
+    source, calibration = _source(args)
+    writer = SequenceWriter(args.out, calibration, frames_per_file=args.frames_per_file or None)
+    if writer.recovery.removed_temporaries or writer.recovery.removed_orphan_frames:
+        print(f"recovered {args.out}: {writer.recovery}", file=sys.stderr)
+    sync = FrameSynchroniser(tolerance_ns=int(args.tolerance_ms * 1e6), lidar_bound_ns=int(args.lidar_bound_ms * 1e6))
+    if args.interactive:
+        from acquisition.interactive import KeyControl, print_status, raw_keys
+
+        with raw_keys() as fd:
+            keys = KeyControl(fd).start()
+            print("r / space: start or stop recording, q: quit", file=sys.stderr)
+            report = run_capture(source, sync, writer, recording=keys.recording, stop=keys.stop,
+                                 on_status=lambda r: print_status(r.status_line(keys.recording())),
+                                 block_when_full=not args.interactive)
+        print(file=sys.stderr)
+    else:
+        report = run_capture(source, sync, writer, block_when_full=not args.interactive)
+    summary = pathlib.Path(args.out) / "capture_report.json"
+    temp = summary.with_name(".capture_report.json.tmp-" + str(os.getpid()))
+    try:
+        temp.write_text(json.dumps(report.as_dict(), indent=2))
+        os.replace(temp, summary)
+    except OSError:
+        temp.unlink(missing_ok=True)
+    print(report.status_line(False), file=sys.stderr)
+    print(f"stopped: {report.stopped}", file=sys.stderr)
+    return 1 if report.stopped.startswith("error") else 0
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    if args.command == "recover":
+        print(recover_sequence(args.out))
+        return 0
+    if args.command == "verify":
+        from acquisition.verify import verify_sequence
+
+        check = verify_sequence(args.out)
+        print(f"{len(check.frames)} complete frames, broken {check.broken}, partial {check.partial}, "
+              f"orphans {check.orphans}")
+        return 0 if check.ok else 1
+    return capture(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,18 @@
+"""Synthetic RGB-NIR stereo data: procedural scenes and the paper's image formation in jnp.
+
+`procedural_scene(seed, height, width)` makes a textured stereo scene with exact disparity in both views;
+`render_stereo(key, scene, lighting)` renders RGB and NIR stereo images under a lighting preset
+(`PRESETS`) or explicit `LightingParams`; `render_pair` is the jitted array core (vmap-able).
+`python -m acquisition.synthetic render --sceneflow DIR --out DIR` renders SceneFlow frames into the
+released dataset's layout.
+"""
+
+from .lighting import MAX_AMBIENT, PRESETS, LightingParams, lighting_to_dict, sample_lighting
+from .procedural import procedural_scene
+from .render import prepare_scene, release_nir_albedo, render_pair, render_stereo
+from .warp import right_disparity_from_left
+
+__all__ = [
+    "MAX_AMBIENT", "PRESETS", "LightingParams", "lighting_to_dict", "sample_lighting", "procedural_scene",
+    "prepare_scene", "release_nir_albedo", "render_pair", "render_stereo", "right_disparity_from_left",
+]

@@ -1,0 +1,133 @@
+"""Procedural stereo scenes: textured planar layers with exact left and right disparity.
+
+A scene is a stack of planar layers seen by a rectified stereo pair.  A 3-D plane has a disparity that is
+affine in the left image coordinates, `d(x, y) = a + b x + c y` (pixels).  A left pixel `(x, y)` maps to the
+right pixel `(x - d(x, y), y)`, so on a layer the right image coordinate `x_r` comes from
+`x = (x_r + a + c y) / (1 - b)`.  Every layer's shape and texture are functions of its *left* coordinates,
+so the right view is the exact same surface seen from the other camera, and occlusion is a z-buffer on
+disparity (larger disparity = nearer).  Layer 0 is a slanted background plane that covers the whole view.
+
+The output is the scene dict every renderer and test in the project uses:
+
+- `rgb_left`, `rgb_right`: (H, W, 3) uint8, albedo-like texture (consistent through the disparity);
+- `disparity_left`, `disparity_right`: (H, W) float32, pixels, positive;
+- `material`, `material_right`: (H, W) int32 layer index per pixel (0 = background);
+- `K`: (3, 3) float64 pinhole intrinsics; `baseline`: float, metres.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["procedural_scene"]
+
+
+def _layer_params(rng: np.random.Generator, height: int, width: int, n_objects: int) -> list[dict]:
+    """Random layers: a background plane, then objects ordered back to front (increasing disparity)."""
+    scale = width / 96.0
+    layers = [
+        {
+            # background: a slanted plane, disparity grows toward the bottom (a floor-like tilt)
+            "a": float(rng.uniform(2.0, 4.0) * scale),
+            "b": float(rng.uniform(-0.01, 0.01)),
+            "c": float(rng.uniform(0.0, 2.0) * scale / max(height, 1)),
+            "shape": "full",
+        }
+    ]
+    for k in range(n_objects):
+        base = (5.0 + 3.0 * k + rng.uniform(0.0, 2.0)) * scale
+        layers.append(
+            {
+                "a": float(base),
+                "b": float(rng.uniform(-0.03, 0.03)),
+                "c": float(rng.uniform(-0.03, 0.03)),
+                "shape": "ellipse" if rng.random() < 0.5 else "rect",
+                "cx": float(rng.uniform(0.15, 0.85) * width),
+                "cy": float(rng.uniform(0.15, 0.85) * height),
+                "rx": float(rng.uniform(0.08, 0.25) * width),
+                "ry": float(rng.uniform(0.08, 0.3) * height),
+            }
+        )
+    for layer in layers:
+        layer["color"] = rng.uniform(0.15, 0.95, size=3)
+        layer["freq"] = rng.uniform(0.05, 0.5, size=(3, 2)) / scale
+        layer["phase"] = rng.uniform(0, 2 * np.pi, size=3)
+        layer["checker"] = float(rng.uniform(4.0, 12.0) * scale)
+        layer["amp"] = float(rng.uniform(0.1, 0.35))
+    return layers
+
+
+def _texture(layer: dict, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Albedo in 0..1, (..., 3), a smooth function of the layer's left coordinates (x, y)."""
+    f, p = layer["freq"], layer["phase"]
+    wave = sum(np.sin(f[i, 0] * x + f[i, 1] * y + p[i]) for i in range(3)) / 3.0
+    checker = (np.floor(x / layer["checker"]) + np.floor(y / layer["checker"])) % 2
+    shade = 1.0 + layer["amp"] * wave + 0.5 * layer["amp"] * (checker - 0.5)
+    tint = np.stack([np.sin(0.7 * f[0, 0] * x + p[1]), np.sin(0.9 * f[1, 1] * y + p[2]),
+                     np.cos(0.5 * f[2, 0] * (x + y) + p[0])], axis=-1)
+    return np.clip(layer["color"] * shade[..., None] + 0.08 * tint, 0.0, 1.0)
+
+
+def _inside(layer: dict, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    if layer["shape"] == "full":
+        return np.ones(np.broadcast(x, y).shape, dtype=bool)
+    dx = (x - layer["cx"]) / layer["rx"]
+    dy = (y - layer["cy"]) / layer["ry"]
+    if layer["shape"] == "ellipse":
+        return dx * dx + dy * dy <= 1.0
+    return (np.abs(dx) <= 1.0) & (np.abs(dy) <= 1.0)
+
+
+def _render_view(layers: list[dict], height: int, width: int, right: bool):
+    """Z-buffer the layers in one view; return (rgb float, disparity, material)."""
+    yy, xx = np.meshgrid(np.arange(height, dtype=np.float64), np.arange(width, dtype=np.float64),
+                         indexing="ij")
+    best = np.full((height, width), -np.inf)
+    rgb = np.zeros((height, width, 3))
+    material = np.zeros((height, width), dtype=np.int32)
+    for index, layer in enumerate(layers):
+        a, b, c = layer["a"], layer["b"], layer["c"]
+        # the left coordinate of the surface point seen at this pixel (identity in the left view)
+        xl = (xx + a + c * yy) / (1.0 - b) if right else xx
+        disp = a + b * xl + c * yy
+        hit = _inside(layer, xl, yy) & (disp > best)
+        best = np.where(hit, disp, best)
+        rgb = np.where(hit[..., None], _texture(layer, xl, yy), rgb)
+        material = np.where(hit, index, material)
+    return rgb, best.astype(np.float32), material
+
+
+def procedural_scene(seed: int, height: int, width: int, *, n_objects: int | None = None) -> dict:
+    """A random textured stereo scene with exact disparity in both views.
+
+    Args:
+      seed: integer seed; the same seed gives the same scene.
+      height, width: image size in pixels (at least 8 each).
+      n_objects: number of foreground layers (default: 2 to 5, drawn from the seed).
+
+    Returns:
+      dict with `rgb_left`, `rgb_right` (H, W, 3) uint8, `disparity_left`, `disparity_right` (H, W) float32
+      pixels (> 0), `material` and `material_right` (H, W) int32, `K` (3, 3) float64 (fx = fy = width,
+      principal point at the centre), `baseline` (float, metres, 0.1), `seed`.
+    """
+    if int(height) < 8 or int(width) < 8:
+        raise ValueError(f"height and width must be at least 8, got {height}x{width}")
+    rng = np.random.default_rng(int(seed))
+    if n_objects is None:
+        n_objects = int(rng.integers(2, 6))
+    layers = _layer_params(rng, int(height), int(width), int(n_objects))
+    rgb_l, disp_l, mat_l = _render_view(layers, int(height), int(width), right=False)
+    rgb_r, disp_r, mat_r = _render_view(layers, int(height), int(width), right=True)
+    fx = float(width)
+    K = np.array([[fx, 0.0, (width - 1) / 2.0], [0.0, fx, (height - 1) / 2.0], [0.0, 0.0, 1.0]])
+    return {
+        "rgb_left": np.round(rgb_l * 255).astype(np.uint8),
+        "rgb_right": np.round(rgb_r * 255).astype(np.uint8),
+        "disparity_left": disp_l,
+        "disparity_right": disp_r,
+        "material": mat_l,
+        "material_right": mat_r,
+        "K": K,
+        "baseline": 0.1,
+        "seed": int(seed),
+    }

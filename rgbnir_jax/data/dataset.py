@@ -1,0 +1,53 @@
+"""`open_dataset(root, **options)`: one entry point for every on-disk format, detected from the folder."""
+
+from __future__ import annotations
+
+import pathlib
+
+from .errors import DataError
+from .released import ReleasedDataset, find_sequences
+from .sceneflow import SceneFlowDataset, find_sceneflow_scenes
+
+__all__ = ["open_dataset", "detect_format", "DEFAULT_ROOT"]
+
+DEFAULT_ROOT = pathlib.Path("data")
+
+
+def detect_format(root) -> str:
+    """"sceneflow" for SceneFlow scene folders (RGB_cleanpass/left), "released" for the released layout
+    (frame folders + HDF5; real and rendered synthetic data alike)."""
+    root = pathlib.Path(root)
+    if not root.exists():
+        raise DataError(f"{root}: dataset folder does not exist")
+    if (root / "RGB_cleanpass").is_dir() or (root / "RGB_finalpass").is_dir():
+        return "sceneflow"
+    if any(root.glob("*.hdf5")) or find_sequences(root):
+        return "released"
+    if find_sceneflow_scenes(root):
+        return "sceneflow"
+    raise DataError(f"{root}: no known dataset layout (no HDF5 files, no SceneFlow RGB_cleanpass)")
+
+
+def open_dataset(root=DEFAULT_ROOT, *, format: str = "auto", **options):  # noqa: A002 -- a format name
+    """Open the dataset at `root`: an object with `len()` and `[i]` -> dict.
+
+    Every item has `rgb_left`, `rgb_right` (H, W, 3) uint8, `nir_left`, `nir_right` (H, W, 1) uint8,
+    `frame_id` (str), `disparity` (H, W) float32 (left view, pixels, NaN where unknown), `condition`
+    ("day", "night", "indoor", "dark-indoor" or "unknown") and `calibration` (dict with `fx` (px),
+    `baseline_m`, `K_left` 3x3); released-layout items add `lidar_uvd` (M, 3: u, v, disparity),
+    `exposure` and `attrs`.
+
+    Args:
+      root: a SceneFlow scene folder (or a folder above several), or a released-layout sequence folder (or
+        a folder above several).  Default `data/`.
+      format: "auto", "sceneflow" or "released".
+      **options: passed to `SceneFlowDataset` (lighting, seed, focal_px, on_error) or `ReleasedDataset`
+        (lidar_to_camera, lidar_filter, alpha, beta, use_bpnet, ignore_missing, on_error, conditions,
+        densifier).
+    """
+    kind = detect_format(root) if format == "auto" else format
+    if kind == "sceneflow":
+        return SceneFlowDataset(root, **options)
+    if kind == "released":
+        return ReleasedDataset(root, **options)
+    raise ValueError(f"format must be 'auto', 'sceneflow' or 'released', got {format!r}")

@@ -1,0 +1,68 @@
+"""`python -m rgbnir_jax.data.sample --out data/sample [--frames N] [--size H W] [--seed S]`
+
+Writes a small offline sample in the released layout: procedural scenes rendered under the four lighting
+conditions, with dense `disparity/gt` and synthetic LiDAR points (sampled from the true depth, expressed in
+the LiDAR frame through the default matrix) so that both the dense and the LiDAR code paths run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+
+import jax
+import numpy as np
+from tqdm import tqdm
+
+from . import layout, lidar
+
+CONDITIONS = ("day", "night", "indoor", "dark-indoor")
+
+
+def lidar_from_disparity(disp: np.ndarray, K: np.ndarray, baseline_m: float, rng, count: int) -> np.ndarray:
+    """(count, 3) LiDAR-frame metres of random pixels of a dense left disparity map."""
+    h, w = disp.shape
+    v, u = rng.integers(0, h, count), rng.integers(0, w, count)
+    z = K[0, 0] * baseline_m * 1000.0 / disp[v, u]  # mm
+    cam = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z, np.ones_like(z)], 1)
+    return (np.linalg.inv(lidar.DEFAULT_LIDAR_TO_LEFT_MM) @ cam.T).T[:, :3] / 1000.0
+
+
+def write_sample(out, *, frames: int = 8, size=(120, 160), seed: int = 0, progress: bool = True) -> pathlib.Path:
+    """Write `frames` procedural frames to `out` (one sequence folder); returns `out`."""
+    from acquisition.synthetic import procedural_scene, render_stereo
+
+    out = pathlib.Path(out)
+    rng = np.random.default_rng(seed)
+    with layout.open_sequence_h5(out) as h5:
+        for i in tqdm(range(frames), desc="sample", disable=not progress):
+            scene = procedural_scene(seed * 1000 + i, *size)
+            condition = CONDITIONS[i % len(CONDITIONS)]
+            result = render_stereo(jax.random.fold_in(jax.random.key(seed), i), scene, condition)
+            if i == 0:
+                layout.write_calibration(h5, layout.calibration_from_K(scene["K"], scene["baseline"], size))
+            points = lidar_from_disparity(scene["disparity_left"], scene["K"], scene["baseline"], rng, 500)
+            layout.write_frame(out, h5, f"{i:06d}", result, lidar_points_m=points,
+                               disparity_gt=scene["disparity_left"],
+                               exposures={"rgb_exposure_left": result["exposure_rgb"],
+                                          "rgb_exposure_right": result["exposure_rgb"],
+                                          "nir_exposure_left": result["exposure_nir"],
+                                          "nir_exposure_right": result["exposure_nir"]},
+                               attrs={"condition": condition, "source": "procedural", "lighting_preset": condition})
+    return out
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description="write a small procedural RGB-NIR sample dataset")
+    parser.add_argument("--out", default="data/sample")
+    parser.add_argument("--frames", type=int, default=8)
+    parser.add_argument("--size", type=int, nargs=2, default=(120, 160), metavar=("H", "W"))
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    write_sample(args.out, frames=args.frames, size=tuple(args.size), seed=args.seed)
+    print(f"wrote {args.frames} frames to {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

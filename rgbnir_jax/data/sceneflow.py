@@ -1,0 +1,177 @@
+"""SceneFlow readers (reference notes section 4) and a dataset that renders RGB-NIR from them on the fly.
+
+A scene folder holds `RGB_cleanpass/{left,right}/<frame>.png` (or `RGB_finalpass`), the left disparity as
+`disparity/<frame>.pfm` (or `disparity/left/<frame>.pfm`, with `disparity/right/` used when present),
+`material_index/<frame>.pfm`, `object_index/<frame>.pfm` (optional) and `camera_data.txt` (per frame the
+4x4 world matrices of the L and R cameras; baseline 1.0 scene unit).  Intrinsics: 960x540, principal point
+(479.5, 269.5), focal 1050 px, or 450 px for the 15 mm Driving scenes (a path part containing `15mm`).
+"""
+
+from __future__ import annotations
+
+import pathlib
+
+import jax
+import numpy as np
+
+from .errors import DataError, ErrorPolicy
+from .images import read_png
+from .pfm import read_pfm
+
+__all__ = ["read_camera_data", "find_sceneflow_scenes", "sceneflow_frames", "load_sceneflow_frame",
+           "SceneFlowDataset", "sceneflow_intrinsics"]
+
+CONDITIONS = ("day", "night", "indoor", "dark-indoor")
+
+
+def read_camera_data(path) -> dict[int, dict[str, np.ndarray]]:
+    """Parse `camera_data.txt`: {frame number: {"L": 4x4, "R": 4x4}} (row-major world matrices)."""
+    out: dict[int, dict[str, np.ndarray]] = {}
+    frame = None
+    try:
+        lines = pathlib.Path(path).read_text().splitlines()
+    except OSError as e:
+        raise DataError(f"{path}: cannot read camera data ({e})") from e
+    for number, line in enumerate(lines, 1):
+        parts = line.split()
+        if not parts:
+            continue
+        if parts[0] == "Frame" and len(parts) == 2:
+            frame = int(parts[1])
+            out[frame] = {}
+        elif parts[0] in ("L", "R") and len(parts) == 17 and frame is not None:
+            out[frame][parts[0]] = np.array([float(x) for x in parts[1:]]).reshape(4, 4)
+        else:
+            raise DataError(f"{path}:{number}: unexpected line {line[:60]!r}")
+    return out
+
+
+def sceneflow_intrinsics(scene_dir, focal_px: float | None = None, size=(540, 960)) -> np.ndarray:
+    """3x3 K of a SceneFlow scene: focal 450 px for `15mm` scenes, else 1050 px, unless `focal_px`."""
+    if focal_px is None:
+        focal_px = 450.0 if any("15mm" in part for part in pathlib.Path(scene_dir).parts) else 1050.0
+    h, w = size
+    return np.array([[focal_px, 0, (w - 1) / 2.0], [0, focal_px, (h - 1) / 2.0], [0, 0, 1.0]])
+
+
+def _rgb_dir(scene: pathlib.Path) -> pathlib.Path | None:
+    for name in ("RGB_cleanpass", "RGB_finalpass"):
+        if (scene / name / "left").is_dir():
+            return scene / name
+    return None
+
+
+def find_sceneflow_scenes(root) -> list[pathlib.Path]:
+    """Every folder at or under `root` that holds `RGB_cleanpass/left` (or finalpass), sorted."""
+    root = pathlib.Path(root)
+    found = [root] if _rgb_dir(root) else []
+    if not found:
+        for sub in sorted(root.rglob("RGB_*pass")):
+            if (sub / "left").is_dir() and sub.parent not in found:
+                found.append(sub.parent)
+    return found
+
+
+def _disparity_path(scene: pathlib.Path, frame: str, side: str) -> pathlib.Path | None:
+    for path in (scene / "disparity" / side / f"{frame}.pfm",
+                 scene / "disparity" / f"{frame}.pfm" if side == "left" else None):
+        if path is not None and path.exists():
+            return path
+    return None
+
+
+def sceneflow_frames(scene) -> list[str]:
+    """Frame names (file stems) of a scene that have a left and right image and a left disparity."""
+    scene = pathlib.Path(scene)
+    rgb = _rgb_dir(scene)
+    if rgb is None:
+        raise DataError(f"{scene}: not a SceneFlow scene folder (no RGB_cleanpass/left)")
+    stems = sorted(p.stem for p in (rgb / "left").glob("*.png"))
+    return [s for s in stems if (rgb / "right" / f"{s}.png").exists() and _disparity_path(scene, s, "left")]
+
+
+def load_sceneflow_frame(scene, frame: str, *, focal_px: float | None = None) -> dict:
+    """One SceneFlow frame as a renderer scene dict.
+
+    Returns `rgb_left`, `rgb_right` (H, W, 3) uint8, `disparity_left` (H, W) float32 px (and
+    `disparity_right` when the scene has it), `material` (H, W) int32 (zeros without material_index),
+    `object_index` (H, W) int32 where present, `K` (3, 3), `baseline` 1.0 (scene units), `frame_id`,
+    `camera` ({"L", "R"} 4x4 world matrices) where camera_data.txt lists the frame.
+    """
+    scene = pathlib.Path(scene)
+    rgb = _rgb_dir(scene)
+    if rgb is None:
+        raise DataError(f"{scene}: not a SceneFlow scene folder")
+    left, right = read_png(rgb / "left" / f"{frame}.png"), read_png(rgb / "right" / f"{frame}.png")
+    disp_path = _disparity_path(scene, frame, "left")
+    if disp_path is None:
+        raise DataError(f"{scene}: frame {frame} has no left disparity PFM")
+    disp = read_pfm(disp_path)
+    if disp.shape != left.shape[:2] or right.shape != left.shape:
+        raise DataError(f"{disp_path}: shape {disp.shape} does not match the images {left.shape}")
+    if not np.all(np.isfinite(disp)):
+        raise DataError(f"{disp_path}: {int((~np.isfinite(disp)).sum())} non-finite disparities")
+    out = {"rgb_left": left, "rgb_right": right, "disparity_left": disp, "frame_id": f"{scene.name}/{frame}",
+           "K": sceneflow_intrinsics(scene, focal_px, left.shape[:2]), "baseline": 1.0}
+    right_path = _disparity_path(scene, frame, "right")
+    if right_path is not None:
+        out["disparity_right"] = read_pfm(right_path)
+    for key, folder in (("material", "material_index"), ("object_index", "object_index")):
+        path = scene / folder / f"{frame}.pfm"
+        if path.exists():
+            out[key] = np.round(read_pfm(path)).astype(np.int32)
+    out.setdefault("material", np.zeros(disp.shape, np.int32))
+    cam_path = scene / "camera_data.txt"
+    if cam_path.exists():
+        cams = read_camera_data(cam_path)
+        if frame.isdigit() and int(frame) in cams:
+            out["camera"] = cams[int(frame)]
+    return out
+
+
+class SceneFlowDataset:
+    """SceneFlow frames rendered to RGB-NIR stereo with `acquisition.synthetic.render_stereo`.
+
+    Item i is rendered with key `fold_in(key(seed), i)`, so it is deterministic.  `lighting` is a preset
+    name, or "random" to draw one of day/night/indoor/dark-indoor per item.  Items follow
+    `open_dataset`'s contract; `disparity` is the left SceneFlow disparity.
+    """
+
+    def __init__(self, root, *, lighting: str = "random", seed: int = 0, focal_px: float | None = None,
+                 on_error: str = "raise"):
+        self.root = pathlib.Path(root)
+        self.lighting, self.seed, self.focal_px = lighting, int(seed), focal_px
+        self.policy = ErrorPolicy(on_error)
+        self.frames = [(scene, f) for scene in find_sceneflow_scenes(self.root) for f in sceneflow_frames(scene)]
+        if not self.frames:
+            raise DataError(f"{self.root}: no SceneFlow frames found")
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def __getitem__(self, index: int) -> dict:
+        from acquisition.synthetic import render_stereo  # the renderer lives beside the capture code
+
+        if not -len(self) <= index < len(self):
+            raise IndexError(index)
+        scene_dir, frame = self.frames[index]
+        scene = load_sceneflow_frame(scene_dir, frame, focal_px=self.focal_px)
+        key = jax.random.fold_in(jax.random.key(self.seed), index % len(self))
+        preset = self.lighting
+        if preset == "random":
+            preset = CONDITIONS[int(jax.random.randint(jax.random.fold_in(key, 1), (), 0, len(CONDITIONS)))]
+        out = render_stereo(key, scene, preset)
+        K = scene["K"]
+        return {
+            "rgb_left": out["rgb_left"], "rgb_right": out["rgb_right"], "nir_left": out["nir_left"],
+            "nir_right": out["nir_right"], "frame_id": scene["frame_id"], "disparity": scene["disparity_left"],
+            "condition": preset if preset in CONDITIONS else "unknown",
+            "calibration": {"fx": float(K[0, 0]), "baseline_m": float(scene["baseline"]), "K_left": K,
+                            "K_right": K},
+            "exposure": {k: out[k] for k in ("exposure_rgb", "exposure_nir", "gain_rgb", "gain_nir")},
+            "material": scene["material"],
+        }
+
+    @property
+    def skipped(self) -> int:
+        return self.policy.skipped

@@ -1,0 +1,48 @@
+"""A capture killed with SIGKILL at random moments leaves only complete frames, and the next one continues."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from acquisition.storage import recover_sequence
+from acquisition.verify import verify_sequence
+from conftest import REPO_ROOT
+
+
+def frame_folders(root) -> int:
+    return sum(1 for p in root.iterdir() if p.is_dir() and not p.name.startswith("."))
+
+
+def test_sigkill_at_random_moments_leaves_only_complete_frames(tmp_path):
+    rng = np.random.default_rng(7)
+    env = dict(os.environ, PYTHONPATH=str(REPO_ROOT))
+    seen = 0
+    for attempt in range(6):
+        before = frame_folders(tmp_path)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "acquisition", "capture", "--simulate", "--scene", "pattern", "--frames", "100000",
+             "--jitter-ms", "0.5", "--drop", "0.05", "--frames-per-file", "7", "--seed", str(attempt),
+             "--out", str(tmp_path)], cwd=REPO_ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        deadline = time.monotonic() + 30
+        while frame_folders(tmp_path) < before + 2 and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.02)  # until this run has committed a frame
+        time.sleep(rng.uniform(0.05, 1.2))
+        assert proc.poll() is None, proc.stderr.read().decode()
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        proc.stderr.close()
+        check = verify_sequence(tmp_path)
+        assert check.ok, (check.broken, check.partial)
+        assert len(check.orphans) <= 1  # at most the frame in flight, complete but not committed
+        assert len(check.frames) > seen  # every run added frames and lost none of the earlier ones
+        seen = len(check.frames)
+    report = recover_sequence(tmp_path)
+    assert report.frames == seen
+    assert not verify_sequence(tmp_path).orphans
+    assert sorted(p.name for p in tmp_path.glob("*.hdf5")) == sorted(f"{i}.hdf5" for i in range(-(-seen // 7)))
