@@ -23,7 +23,8 @@ class Case:
 
     `setup()` returns `(fn, args)`; `fn(*args)` is timed, with its outputs blocked on.  When `fn` is a
     `jax.jit`-ed function its compilation is timed separately through `fn.lower(*args).compile()` and the
-    compiled executable's cost analysis gives the FLOP count.  `units` names what one call produces (for
+    compiled executable's cost analysis gives the FLOP count (XLA counts a loop body once; `flops` can
+    supply the true count).  `units` names what one call produces (for
     example "frames") and `units_per_call` how many, for a throughput column.
     """
 
@@ -34,6 +35,7 @@ class Case:
     units_per_call: float = 1.0
     reference_s: float | None = None
     note: str = ""
+    flops: Callable[[], float] | None = None  # overrides the cost analysis (e.g. to count scan iterations)
 
 
 def _block(out):
@@ -50,6 +52,14 @@ def peak_memory_mb() -> float:
     if stats and "peak_bytes_in_use" in stats:
         return stats["peak_bytes_in_use"] / 2**20
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def compiled_flops(fn, *args) -> float:
+    """FLOPs of one call of a jitted `fn` by XLA's cost analysis (loop bodies counted once)."""
+    cost = fn.lower(*args).compile().cost_analysis()
+    if isinstance(cost, (list, tuple)):
+        cost = cost[0]
+    return float(cost.get("flops", 0.0))
 
 
 def run_case(case: Case) -> dict[str, Any]:
@@ -70,6 +80,8 @@ def run_case(case: Case) -> dict[str, Any]:
             flops = float(cost.get("flops", 0.0)) if cost else None
         except Exception:  # noqa: BLE001 -- cost analysis is best effort
             flops = None
+    if case.flops is not None:
+        flops = case.flops()
     _block(timed(*args))  # warm-up
     times = []
     for _ in range(case.repeats):

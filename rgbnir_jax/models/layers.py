@@ -15,12 +15,56 @@ import jax.numpy as jnp
 Dtype = Any
 
 
+def conv_nhwc(x: jax.Array, kernel: jax.Array, bias: jax.Array | None, *, stride: int = 1,
+              padding: int = 0) -> jax.Array:
+    """2-D convolution of (N, H, W, C) by an HWIO kernel with symmetric zero padding, in `x.dtype`.
+
+    In bfloat16 a stride-1 convolution over many channels runs as one matrix product per kernel tap,
+    accumulated in float32: XLA's CPU backend multiplies bfloat16 matrices several times faster than it
+    convolves them, and the sum of shifted products is the same convolution.
+    """
+    kernel = kernel.astype(x.dtype)
+    kh, kw, cin, _ = kernel.shape
+    if x.dtype == jnp.bfloat16 and stride == 1 and cin >= 32 and kh * kw > 1:
+        n, h, w, _ = x.shape
+        xp = jnp.pad(x, ((0, 0), (padding, padding), (padding, padding), (0, 0)))
+        ho, wo = h + 2 * padding - kh + 1, w + 2 * padding - kw + 1
+        y = None
+        for dy in range(kh):
+            for dx in range(kw):
+                tap = jnp.einsum("nhwc,co->nhwo", xp[:, dy:dy + ho, dx:dx + wo], kernel[dy, dx],
+                                 preferred_element_type=jnp.float32)
+                y = tap if y is None else y + tap
+        y = y.astype(x.dtype)
+    else:
+        y = jax.lax.conv_general_dilated(x, kernel, (stride, stride), ((padding, padding), (padding, padding)),
+                                         dimension_numbers=("NHWC", "HWIO", "NHWC"))
+    return y if bias is None else y + bias.astype(x.dtype)
+
+
+class Conv2d(nn.Module):
+    """`nn.Conv2d(in, features, kernel_size, stride, padding)` on NHWC: parameters `kernel` (HWIO), `bias`."""
+
+    features: int
+    kernel_size: int
+    stride: int = 1
+    padding: int | None = None
+    use_bias: bool = True
+    dtype: Dtype = jnp.float32
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        k = self.kernel_size
+        kernel = self.param("kernel", nn.initializers.lecun_normal(), (k, k, x.shape[-1], self.features))
+        bias = self.param("bias", nn.initializers.zeros, (self.features,)) if self.use_bias else None
+        pad = k // 2 if self.padding is None else self.padding
+        return conv_nhwc(x.astype(self.dtype), kernel, bias, stride=self.stride, padding=pad)
+
+
 def conv2d(features: int, kernel_size: int, *, stride: int = 1, padding: int | None = None,
-           dtype: Dtype = jnp.float32, name: str | None = None) -> nn.Conv:
+           dtype: Dtype = jnp.float32, name: str | None = None) -> Conv2d:
     """`nn.Conv2d(in, features, kernel_size, stride, padding)`: symmetric zero padding (default k // 2)."""
-    pad = kernel_size // 2 if padding is None else padding
-    return nn.Conv(features, (kernel_size, kernel_size), strides=(stride, stride),
-                   padding=((pad, pad), (pad, pad)), dtype=dtype, param_dtype=jnp.float32, name=name)
+    return Conv2d(features, kernel_size, stride, padding, dtype=dtype, name=name)
 
 
 def instance_norm(x: jax.Array, eps: float = 1e-5) -> jax.Array:

@@ -8,7 +8,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from rgbnir_jax.models.layers import conv2d
+from rgbnir_jax.models.layers import conv2d, conv_nhwc
 from rgbnir_jax.models.upsample import pool2x, resize_align_corners
 
 
@@ -28,10 +28,7 @@ class ConvWeights(nn.Module):
 
 
 def _conv(x, kernel, bias):
-    pad = kernel.shape[0] // 2
-    y = jax.lax.conv_general_dilated(x, kernel.astype(x.dtype), (1, 1), ((pad, pad), (pad, pad)),
-                                     dimension_numbers=("NHWC", "HWIO", "NHWC"))
-    return y + bias.astype(x.dtype)
+    return conv_nhwc(x, kernel, bias, padding=kernel.shape[0] // 2)
 
 
 class ConvGRU(nn.Module):

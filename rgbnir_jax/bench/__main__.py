@@ -1,0 +1,66 @@
+"""`python -m rgbnir_jax.bench [--quick] [--only SUBSTRING] [--json PATH]`: every benchmark, one table.
+
+Compile time is reported apart from the steady-state latency (the median of several runs after a warm-up);
+peak memory is the device's peak where it reports one, else the process's peak resident set (which only
+grows, so read it per case in run order).  GFLOP/s come from XLA's cost analysis, which counts a scanned
+loop body once: for the stereo models it is a lower bound.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import platform
+import sys
+
+import jax
+
+from rgbnir_jax.bench.common import run_case
+
+AREAS = ("raft_stereo", "fusion", "data")
+
+
+def _fmt(value, spec):
+    return "-" if value is None else format(value, spec)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m rgbnir_jax.bench", description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="tiny sizes: check that every case runs")
+    parser.add_argument("--only", default="", help="run the cases whose name contains this")
+    parser.add_argument("--json", help="also write the rows to this JSON file")
+    args = parser.parse_args(argv)
+
+    device = jax.devices()[0]
+    print(f"# jax {jax.__version__} on {device.platform} ({device.device_kind}), {jax.device_count()} device(s), "
+          f"{platform.processor() or platform.machine()}", flush=True)
+    rows = []
+    header = f"{'case':<48} {'compile s':>9} {'median s':>9} {'min s':>8} {'GFLOP/s':>8} {'peak MiB':>9} {'vs ref':>7}"
+    print(header)
+    for area in AREAS:
+        try:
+            module = importlib.import_module(f"rgbnir_jax.bench.{area}")
+        except ImportError as err:
+            print(f"# {area}: skipped ({err})")
+            continue
+        for case in module.benchmarks(quick=args.quick):
+            if args.only not in case.name:
+                continue
+            try:
+                row = run_case(case)
+            except Exception as err:  # noqa: BLE001 -- report and go on with the other cases
+                print(f"{case.name:<48} failed: {type(err).__name__}: {err}", flush=True)
+                continue
+            rows.append(row)
+            print(f"{row['name']:<48} {_fmt(row['compile_s'], '9.1f')} {row['median_s']:9.3f} {row['min_s']:8.3f} "
+                  f"{_fmt(row['gflops_per_s'], '8.1f')} {row['peak_mem_mb']:9.0f} "
+                  f"{_fmt(row.get('vs_reference'), '7.2f')}  {row.get('throughput', '')}", flush=True)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"device": str(device), "rows": rows}, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

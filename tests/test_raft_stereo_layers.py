@@ -1,0 +1,90 @@
+"""RAFT-Stereo building blocks against hand-computed values and their definitions."""
+
+import jax.numpy as jnp
+import numpy as np
+
+from rgbnir_jax.models.corr import build_corr_pyramid, lookup_corr
+from rgbnir_jax.models.layers import instance_norm
+from rgbnir_jax.models.upsample import convex_upsample, pool2x, resize_align_corners
+
+
+def test_corr_pyramid_values():
+    f1 = np.zeros((1, 1, 2, 4), np.float32)
+    f2 = np.zeros((1, 1, 5, 4), np.float32)
+    f1[0, 0, 0] = [1, 0, 0, 0]
+    f1[0, 0, 1] = [0, 2, 0, 0]
+    f2[0, 0, :, 0] = [1, 2, 3, 4, 5]
+    f2[0, 0, :, 1] = [1, 1, 1, 1, 1]
+    pyramid = build_corr_pyramid(f1, f2, 3)
+    assert [p.shape[-1] for p in pyramid] == [5, 2, 1]  # odd widths drop their last column
+    np.testing.assert_allclose(pyramid[0][0, 0, 0], np.array([1, 2, 3, 4, 5]) / 2.0)  # / sqrt(4)
+    np.testing.assert_allclose(pyramid[0][0, 0, 1], np.full(5, 1.0))
+    np.testing.assert_allclose(pyramid[1][0, 0, 0], [0.75, 1.75])
+    np.testing.assert_allclose(pyramid[2][0, 0, 0], [1.25])
+
+
+def _lookup_definition(row, x, radius):
+    """grid_sample(align_corners=True, zeros) on one row: linear interpolation, zero outside."""
+    out = []
+    for d in range(-radius, radius + 1):
+        p = x + d
+        lo = int(np.floor(p))
+        w = p - lo
+        value = 0.0
+        for idx, weight in ((lo, 1 - w), (lo + 1, w)):
+            if 0 <= idx < len(row):
+                value += weight * row[idx]
+        out.append(value)
+    return out
+
+
+def test_corr_lookup_matches_definition():
+    rng = np.random.default_rng(0)
+    corr = rng.normal(size=(1, 2, 3, 11)).astype(np.float32)
+    pyramid = (jnp.asarray(corr), jnp.asarray(0.5 * (corr[..., 0:10:2] + corr[..., 1:10:2])))
+    x = np.array([[[0.3, 5.75, -2.5], [10.9, 3.0, 14.2]]], np.float32)
+    out = np.asarray(lookup_corr(pyramid, jnp.asarray(x), 2))
+    assert out.shape == (1, 2, 3, 10)
+    for i in range(2):
+        for j in range(3):
+            expected = (_lookup_definition(np.asarray(pyramid[0][0, i, j]), x[0, i, j], 2)
+                        + _lookup_definition(np.asarray(pyramid[1][0, i, j]), x[0, i, j] / 2, 2))
+            np.testing.assert_allclose(out[0, i, j], expected, atol=1e-5)
+
+
+def test_pool2x_counts_padding():
+    x = jnp.ones((1, 4, 4, 1))
+    out = np.asarray(pool2x(x))[0, :, :, 0]
+    # corner windows see 4 of 9 real pixels, edge windows 6, interior 9
+    np.testing.assert_allclose(out, [[4 / 9, 6 / 9], [6 / 9, 1.0]])
+
+
+def test_resize_align_corners_hand_values():
+    x = jnp.asarray(np.array([0.0, 3.0], np.float32).reshape(1, 1, 2, 1))
+    out = np.asarray(resize_align_corners(x, 1, 4))[0, 0, :, 0]
+    np.testing.assert_allclose(out, [0, 1, 2, 3], atol=1e-6)
+    y = jnp.asarray(np.arange(3, dtype=np.float32).reshape(1, 3, 1, 1))
+    np.testing.assert_allclose(np.asarray(resize_align_corners(y, 5, 1))[0, :, 0, 0], [0, .5, 1, 1.5, 2])
+
+
+def test_convex_upsample_constant_flow_and_layout():
+    factor = 4
+    flow = jnp.full((1, 3, 5), 2.0)
+    mask = jnp.zeros((1, 3, 5, 9 * factor ** 2))
+    out = np.asarray(convex_upsample(flow, mask, factor))
+    assert out.shape == (1, 12, 20)
+    np.testing.assert_allclose(out[:, 4:8, 4:16], 8.0, atol=1e-5)  # interior: mean of 9 equal values x factor
+    np.testing.assert_allclose(out[0, 0, 4], 8.0 * 6 / 9, atol=1e-5)  # top row: 3 zero-padded neighbours
+    # a mask that selects neighbour k = 5 (right) for sub-pixel (i, j) = (1, 2) only
+    flow = jnp.asarray(np.arange(15, dtype=np.float32).reshape(1, 3, 5))
+    logits = np.zeros((1, 3, 5, 9, factor, factor), np.float32)
+    logits[..., 5, 1, 2] = 50.0
+    out = np.asarray(convex_upsample(flow, jnp.asarray(logits.reshape(1, 3, 5, -1)), factor))
+    assert abs(out[0, 1 * factor + 1, 2 * factor + 2] - factor * 8.0) < 1e-4  # flow at (1, 3) is 8
+
+
+def test_instance_norm_statistics():
+    x = jnp.asarray(np.random.default_rng(1).normal(3.0, 2.0, (2, 8, 8, 4)).astype(np.float32))
+    y = np.asarray(instance_norm(x))
+    np.testing.assert_allclose(y.mean(axis=(1, 2)), 0.0, atol=1e-5)
+    np.testing.assert_allclose(y.var(axis=(1, 2)), 1.0, atol=1e-3)
