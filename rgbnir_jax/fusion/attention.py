@@ -1,0 +1,222 @@
+"""Attentional feature fusion of RGB and NIR feature maps (the release's `net/fusion.py`), NHWC.
+
+MS-CAM (Dai et al., "Attentional Feature Fusion", WACV 2021) gives a per-pixel, per-channel weight in (0, 1):
+`M(x) = sigmoid(L(x) + G(x))`, with a local branch `L = BN(conv1x1(relu(BN(conv1x1_{C->C/r}(x)))))` and a
+global branch `G`, the same layers after global average pooling.  The fusions built on it, and the trivial ones
+the paper's ablation compares, are chosen by name through `make_fusion` (see `FUSIONS`).
+
+Batch statistics.  Every batch norm here is the release's `BatchNorm2d(track_running_stats=False)`: it keeps
+no running statistics and always normalises with the statistics of the tensor it is given, at inference too.
+`stats="batch"` (the default, needed for parity) pools them over the whole batch, so the output for one image
+depends on the other images of the batch: fusing images one at a time or in a batch gives different results,
+and the global branch's normalisation (over one pooled vector per image) sees only the batch's spread.
+`stats="sample"` pools them per sample instead, which makes each sample's output independent of the rest of the
+batch; for `views=2` (the stereo model, whose batch is `[left_0..left_{N-1}, right_0..right_{N-1}]`) a sample
+is one stereo pair, so for N = 1 both modes agree exactly.  With `views=1` and `stats="sample"` the global
+branch normalises a single value per channel, so it reduces to its batch-norm bias (the value the release
+would give for a batch of one, which PyTorch itself refuses to compute).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import flax.linen as nn
+import jax.numpy as jnp
+
+STATS_MODES = ("batch", "sample")
+
+
+class BatchStatNorm(nn.Module):
+    """Batch norm that always uses the current statistics (no running averages), with affine scale/bias.
+
+    x: (B, H, W, C).  `stats="batch"` reduces over (B, H, W); `stats="sample"` over each sample's (H, W) and
+    its `views` (the batch is laid out as `views` blocks of B / views samples).  Biased variance, as PyTorch.
+    Statistics are computed in float32 whatever the input dtype.
+    """
+
+    eps: float = 1e-5
+    stats: str = "batch"
+    views: int = 1
+
+    @nn.compact
+    def __call__(self, x):
+        c = x.shape[-1]
+        scale = self.param("scale", nn.initializers.ones, (c,), jnp.float32)
+        bias = self.param("bias", nn.initializers.zeros, (c,), jnp.float32)
+        x32 = x.astype(jnp.float32)
+        if self.stats == "batch":
+            mean = jnp.mean(x32, axis=(0, 1, 2), keepdims=True)
+            var = jnp.mean(jnp.square(x32 - mean), axis=(0, 1, 2), keepdims=True)
+        elif self.stats == "sample":
+            b, h, w, _ = x32.shape
+            grouped = x32.reshape(self.views, b // self.views, h, w, c)
+            mean = jnp.mean(grouped, axis=(0, 2, 3), keepdims=True)
+            var = jnp.mean(jnp.square(grouped - mean), axis=(0, 2, 3), keepdims=True)
+            mean = jnp.broadcast_to(mean, grouped.shape[:1] + mean.shape[1:]).reshape(b, 1, 1, c)
+            var = jnp.broadcast_to(var, grouped.shape[:1] + var.shape[1:]).reshape(b, 1, 1, c)
+        else:
+            raise ValueError(f"stats must be one of {STATS_MODES}, got {self.stats!r}")
+        y = (x32 - mean) / jnp.sqrt(var + self.eps) * scale + bias
+        return y.astype(x.dtype)
+
+
+def _conv1x1(features: int, name: str, dtype: Any) -> nn.Conv:
+    return nn.Conv(features, (1, 1), use_bias=True, dtype=dtype, param_dtype=jnp.float32, name=name)
+
+
+class LocalAttention(nn.Module):
+    """Local branch: conv1x1 C->C/r, BN (eps 1e-5), relu, conv1x1 C/r->C, BN.  (B,H,W,C) -> (B,H,W,C)."""
+
+    channels: int
+    reduction: int = 4
+    stats: str = "batch"
+    views: int = 1
+    dtype: Any = jnp.float32
+
+    @nn.compact
+    def __call__(self, x):
+        y = _conv1x1(self.channels // self.reduction, "local_conv1", self.dtype)(x)
+        y = BatchStatNorm(1e-5, self.stats, self.views, name="local_bn1")(y)
+        y = nn.relu(y)
+        y = _conv1x1(self.channels, "local_conv2", self.dtype)(y)
+        return BatchStatNorm(1e-5, self.stats, self.views, name="local_bn2")(y)
+
+
+class GlobalAttention(nn.Module):
+    """Global branch on the spatial mean (computed in float32); its BNs use eps 1e-3.  -> (B,1,1,C)."""
+
+    channels: int
+    reduction: int = 4
+    stats: str = "batch"
+    views: int = 1
+    dtype: Any = jnp.float32
+
+    @nn.compact
+    def __call__(self, x):
+        y = jnp.mean(x.astype(jnp.float32), axis=(1, 2), keepdims=True)
+        y = _conv1x1(self.channels // self.reduction, "global_conv1", self.dtype)(y)
+        y = BatchStatNorm(1e-3, self.stats, self.views, name="global_bn1")(y)
+        y = nn.relu(y)
+        y = _conv1x1(self.channels, "global_conv2", self.dtype)(y)
+        return BatchStatNorm(1e-3, self.stats, self.views, name="global_bn2")(y)
+
+
+class MSCAM(nn.Module):
+    """Multi-scale channel attention `sigmoid(local(x) + global(x))`: (B,H,W,C) -> weights in (0,1), same shape."""
+
+    channels: int
+    reduction: int = 4
+    stats: str = "batch"
+    views: int = 1
+    dtype: Any = jnp.float32
+
+    @nn.compact
+    def __call__(self, x):
+        kw = dict(channels=self.channels, reduction=self.reduction, stats=self.stats, views=self.views,
+                  dtype=self.dtype)
+        return nn.sigmoid(LocalAttention(**kw, name="local_attention")(x)
+                          + GlobalAttention(**kw, name="global_attention")(x))
+
+
+class _AttentionFusionBase(nn.Module):
+    channels: int = 256
+    reduction: int = 4
+    stats: str = "batch"
+    views: int = 1
+    dtype: Any = jnp.float32
+
+    def _cam(self, name: str) -> MSCAM:
+        return MSCAM(self.channels, self.reduction, self.stats, self.views, self.dtype, name=name)
+
+    def _balanced(self, rgb, nir):
+        # Release: s = a_r + a_n + 1e-6; r' = rgb * a_r / s * 2; n' = nir * a_n / s * 2.
+        a_r = self._cam("attention_rgb")(rgb)
+        a_n = self._cam("attention_nir")(nir)
+        s = a_r + a_n + 1e-6
+        r = rgb * a_r / s * 2
+        n = nir * a_n / s * 2
+        w = self._cam("attention_fusion")(r + n)
+        return r, n, w
+
+
+class BAFF(_AttentionFusionBase):
+    """bAFF, the released fusion: balanced attention, then `w * rgb + (1 - w) * nir` (w = M_fus(r' + n'))."""
+
+    @nn.compact
+    def __call__(self, rgb, nir):
+        _, _, w = self._balanced(rgb, nir)
+        return w * rgb + (1 - w) * nir
+
+
+class AFF(_AttentionFusionBase):
+    """AFF variant of the release: as bAFF but blends the re-weighted features, `w * r' + (1 - w) * n'`."""
+
+    @nn.compact
+    def __call__(self, rgb, nir):
+        r, n, w = self._balanced(rgb, nir)
+        return w * r + (1 - w) * n
+
+
+class IAFF(_AttentionFusionBase):
+    """Iterative AFF: `w1 = M1(rgb + nir)`, `w2 = M2(w1 rgb + (1 - w1) nir)`, out `w2 rgb + (1 - w2) nir`."""
+
+    @nn.compact
+    def __call__(self, rgb, nir):
+        w1 = self._cam("attention_1")(rgb + nir)
+        w2 = self._cam("attention_2")(w1 * rgb + (1 - w1) * nir)
+        return w2 * rgb + (1 - w2) * nir
+
+
+class ConcatFusion(nn.Module):
+    """conv1x1 over the channel concatenation [rgb, nir]: 2C -> C."""
+
+    channels: int = 256
+    dtype: Any = jnp.float32
+
+    @nn.compact
+    def __call__(self, rgb, nir):
+        return _conv1x1(self.channels, "conv1", self.dtype)(jnp.concatenate([rgb, nir], axis=-1))
+
+
+class _Elementwise(nn.Module):
+    op: Callable[[Any, Any], Any]
+
+    def __call__(self, rgb, nir):
+        return self.op(rgb, nir)
+
+
+FUSIONS = ("bAFF", "AFF", "iAFF", "ConCat", "add", "mul", "weight")
+_ALIASES = {name.lower(): name for name in FUSIONS}
+_ALIASES["concat"] = "ConCat"
+
+
+def canonical_fusion_name(name: str) -> str:
+    """The release's spelling of a fusion name (case-insensitive; `concat` accepted); ValueError if unknown."""
+    if not isinstance(name, str) or name.lower() not in _ALIASES:
+        raise ValueError(f"fusion must be one of {FUSIONS}, got {name!r}")
+    return _ALIASES[name.lower()]
+
+
+def make_fusion(name: str, channels: int = 256, *, reduction: int = 4, stats: str = "batch", views: int = 1,
+                dtype: Any = jnp.float32, module_name: str = "fusion") -> nn.Module:
+    """The fusion module called `name` (one of `FUSIONS`), as a flax submodule named `module_name`.
+
+    Call it as `fusion(rgb, nir)` with two (B, H, W, channels) maps; returns (B, H, W, channels).
+    `add` = (rgb + nir) / 2, `mul` = rgb * nir, `weight` = 0.25 rgb + 0.75 nir (no parameters).
+    """
+    name = canonical_fusion_name(name)
+    if stats not in STATS_MODES:
+        raise ValueError(f"stats must be one of {STATS_MODES}, got {stats!r}")
+    kw = dict(channels=channels, reduction=reduction, stats=stats, views=views, dtype=dtype, name=module_name)
+    if name == "bAFF":
+        return BAFF(**kw)
+    if name == "AFF":
+        return AFF(**kw)
+    if name == "iAFF":
+        return IAFF(**kw)
+    if name == "ConCat":
+        return ConcatFusion(channels, dtype, name=module_name)
+    ops = {"add": lambda a, b: (a + b) / 2, "mul": lambda a, b: a * b,
+           "weight": lambda a, b: a * 0.25 + b * 0.75}
+    return _Elementwise(ops[name], name=module_name)
