@@ -1,0 +1,15 @@
+"""Evaluation of stereo methods on RGB-NIR frames per lighting condition (`python eval.py`).
+
+- `metrics`: disparity (MAE, RMSE, share under 1/3/5 px) and depth (MAE, RMSE, delta1..3 at LiDAR points).
+- `methods`: the registry (RAFT-Stereo / SGBM on RGB, NIR and each fused image; the feature-fusion model).
+- `sequence`: the built-in procedural test sequence under day, night, indoor and dark-indoor lighting.
+- `runner`: the resumable loop (per-frame records in `out/frames.jsonl`); `report`: results.json and tables;
+  `figures`: PNG pictures; `export`: fused images for COLMAP / YOLO tools; `checkpoints`: finding weights.
+"""
+
+from .methods import METHODS, MethodRunner, select_methods
+from .metrics import depth_metrics, disparity_metrics
+from .sequence import CONDITIONS, ProceduralSequence
+
+__all__ = ["METHODS", "MethodRunner", "select_methods", "depth_metrics", "disparity_metrics", "CONDITIONS",
+           "ProceduralSequence"]

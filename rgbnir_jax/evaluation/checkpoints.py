@@ -1,0 +1,93 @@
+"""Finding and loading the learned models' weights for the evaluation.
+
+Each model is taken from its flag when given (a missing path is an error: the user asked for it), else from
+the first match in the checkpoint folder (default `checkpoints/`), else it is skipped with the reason:
+
+| model           | flag               | searched in the folder (`.pth`, `.pt`, `.npz`, `.safetensors`, orbax dir) |
+| --------------- | ------------------ | ------------------------------------------------------------------------- |
+| RAFT-Stereo     | `--raft-stereo`    | `raftstereo-*`, `raft_stereo*`, `raft-stereo*`                            |
+| image fusion    | `--image-fusion`   | `model_image_fusion*`, `image_fusion*`                                    |
+| feature fusion  | `--feature-fusion` | `model_feature_fusion*`, `feature_fusion*`                                |
+
+Released names: `raftstereo-middlebury.pth` (preferred among `raftstereo-*`), `model_image_fusion.pth`,
+`model_feature_fusion.pth` (reference notes, sections 1 and 2).  `.pth` files need the `torch` extra.
+"""
+
+from __future__ import annotations
+
+import pathlib
+from typing import Any, Callable
+
+DEFAULT_CHECKPOINT_DIR = pathlib.Path("checkpoints")
+SUFFIXES = (".pth", ".pt", ".npz", ".safetensors", "")  # "" = an orbax checkpoint directory
+PATTERNS = {
+    "raft": ("raftstereo-middlebury*", "raftstereo-*", "raft_stereo*", "raft-stereo*"),
+    "image_fusion": ("model_image_fusion*", "image_fusion*"),
+    "feature_fusion": ("model_feature_fusion*", "feature_fusion*"),
+}
+FLAGS = {"raft": "--raft-stereo", "image_fusion": "--image-fusion", "feature_fusion": "--feature-fusion"}
+
+
+def find_checkpoint(folder, model: str) -> pathlib.Path | None:
+    """The first file (or orbax directory) in `folder` matching `model`'s patterns, or None."""
+    if model not in PATTERNS:
+        raise ValueError(f"model must be one of {sorted(PATTERNS)}, got {model!r}")
+    folder = pathlib.Path(folder)
+    if not folder.is_dir():
+        return None
+    for pattern in PATTERNS[model]:
+        for path in sorted(folder.glob(pattern)):
+            if path.suffix.lower() in SUFFIXES and (path.is_file() or path.is_dir()):
+                return path
+    return None
+
+
+def resolve_checkpoints(folder=DEFAULT_CHECKPOINT_DIR, explicit: dict[str, Any] | None = None
+                        ) -> tuple[dict[str, pathlib.Path], dict[str, str]]:
+    """({model: path} found, {model: reason} not found) from explicit paths and the folder.
+
+    Raises ValueError naming the flag when an explicit path does not exist.
+    """
+    explicit = explicit or {}
+    found, reasons = {}, {}
+    for model in PATTERNS:
+        given = explicit.get(model)
+        if given:
+            path = pathlib.Path(given)
+            if not path.exists():
+                raise ValueError(f"{FLAGS[model]}: checkpoint {path} does not exist")
+            found[model] = path
+            continue
+        path = find_checkpoint(folder, model)
+        if path is None:
+            names = " or ".join(PATTERNS[model][1:])
+            reasons[model] = f"no weights: {FLAGS[model]} not given and no {names} in {folder}/"
+        else:
+            found[model] = path
+    return found, reasons
+
+
+def _loaders() -> dict[str, Callable]:
+    from rgbnir_jax import load_stereo_model
+    from rgbnir_jax.fusion import load_feature_fusion_model, load_image_fusion_model
+
+    return {"raft": load_stereo_model, "image_fusion": load_image_fusion_model,
+            "feature_fusion": load_feature_fusion_model}
+
+
+def load_models(paths: dict[str, pathlib.Path], needed: set[str]) -> tuple[dict[str, Any], dict[str, str]]:
+    """Load the `needed` models found in `paths`: ({model: object}, {model: reason it is unavailable}).
+
+    A checkpoint that fails to load (wrong tensors, PyTorch missing for a `.pth`, unreadable file) is
+    reported with the loader's message instead of stopping the evaluation.
+    """
+    loaders = _loaders()
+    models, reasons = {}, {}
+    for model in sorted(needed):
+        if model not in paths:
+            continue
+        try:
+            models[model] = loaders[model](str(paths[model]))
+        except Exception as err:  # noqa: BLE001 -- any unreadable checkpoint is reported, not fatal
+            reasons[model] = f"could not load {paths[model]}: {type(err).__name__}: {err}"
+    return models, reasons

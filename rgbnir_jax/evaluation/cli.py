@@ -1,0 +1,137 @@
+"""`python eval.py`: evaluate stereo methods on RGB-NIR frames per lighting condition (see `main`)."""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import sys
+import time
+
+from . import checkpoints, figures, report
+from .export import FusedExporter
+from .methods import METHODS, MethodRunner, select_methods
+from .runner import evaluate
+from .sequence import ProceduralSequence
+
+DEFAULT_OUT = pathlib.Path("out/eval")
+
+
+class _FirstFrames:
+    """The first `count` frames of a dataset (same item contract)."""
+
+    def __init__(self, dataset, count: int):
+        self.dataset, self.count = dataset, min(int(count), len(dataset))
+
+    def __len__(self) -> int:
+        return self.count
+
+    def __getitem__(self, index: int) -> dict:
+        if not 0 <= index < self.count:
+            raise IndexError(index)
+        return self.dataset[index]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="eval.py", description="Evaluate stereo methods on RGB-NIR frames, per lighting condition. "
+        "Without --data, a built-in procedural sequence is rendered under day, night, indoor and dark-indoor "
+        "lighting. Methods whose weights are not found are skipped (and said so).")
+    p.add_argument("--data", help="dataset folder (released layout or SceneFlow, see data/README.md); "
+                   "default: the built-in procedural sequence")
+    p.add_argument("--methods", nargs="*", default=["all"],
+                   help="names or patterns (comma or space separated), default all: " + ", ".join(METHODS))
+    p.add_argument("--out", default=str(DEFAULT_OUT), help=f"output folder (default {DEFAULT_OUT})")
+    p.add_argument("--checkpoints", default=str(checkpoints.DEFAULT_CHECKPOINT_DIR),
+                   help="folder searched for weights not given by flag (default checkpoints/)")
+    p.add_argument("--raft-stereo", help="RAFT-Stereo weights (raftstereo-*.pth, .npz, .safetensors, orbax dir)")
+    p.add_argument("--image-fusion", help="learned image-fusion weights (model_image_fusion.pth, ...)")
+    p.add_argument("--feature-fusion", help="feature-fusion stereo weights (model_feature_fusion.pth, ...)")
+    p.add_argument("--iters", type=int, default=None, help="RAFT-Stereo iterations (default: the model's)")
+    p.add_argument("--feature-fusion-iters", type=int, default=None, help="feature-fusion iterations")
+    p.add_argument("--max-disparity", type=int, default=None,
+                   help="SGBM search range, a multiple of 16 (default: a quarter of the width)")
+    p.add_argument("--frames-per-condition", type=int, default=4, help="built-in sequence: scenes per lighting")
+    p.add_argument("--size", type=int, nargs=2, default=(120, 160), metavar=("H", "W"),
+                   help="built-in sequence: image size (default 120 160)")
+    p.add_argument("--seed", type=int, default=0, help="built-in sequence: seed")
+    p.add_argument("--max-frames", type=int, default=None, help="evaluate only the first N frames")
+    p.add_argument("--export-fused", metavar="DIR", help="also write the fused images for COLMAP / YOLO tools")
+    p.add_argument("--fresh", action="store_true", help="discard earlier per-frame results in --out")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def _open(args):
+    if args.data is None:
+        seq = ProceduralSequence(args.frames_per_condition, tuple(args.size), args.seed)
+        return seq, seq.describe()
+    from rgbnir_jax.data import open_dataset
+
+    return open_dataset(args.data), f"data {pathlib.Path(args.data).resolve()}"
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    start = time.perf_counter()
+    try:
+        methods = select_methods(args.methods)
+        explicit = {"raft": args.raft_stereo, "image_fusion": args.image_fusion,
+                    "feature_fusion": args.feature_fusion}
+        found, reasons = checkpoints.resolve_checkpoints(args.checkpoints, explicit)
+        needed = set().union(*(m.needs for m in methods)) if methods else set()
+        models, load_reasons = checkpoints.load_models(found, needed)
+        reasons.update(load_reasons)
+        runner = MethodRunner(models, raft_iters=args.iters, feature_fusion_iters=args.feature_fusion_iters,
+                              max_disparity=args.max_disparity)
+        dataset, identity = _open(args)
+        if args.max_frames is not None:
+            dataset = _FirstFrames(dataset, args.max_frames)
+            identity += f", first {len(dataset)} frames"
+    except ValueError as err:  # bad flags, missing checkpoint path, unreadable dataset (DataError)
+        print(f"eval.py: error: {err}", file=sys.stderr)
+        return 2
+    runnable = [m for m in methods if not runner.missing(m)]
+    skipped = {m.name: "; ".join(reasons.get(n, f"{n} weights not loaded") for n in runner.missing(m))
+               for m in methods if runner.missing(m)}
+    print(f"evaluating {identity}: {len(dataset)} frames")
+    print(f"running {len(runnable)} methods: {', '.join(m.name for m in runnable) or '-'}")
+    for name, why in skipped.items():
+        print(f"skipped {name}: {why}")
+    if not runnable:
+        print("eval.py: error: no method can run (see the reasons above)", file=sys.stderr)
+        return 2
+    exporter = FusedExporter(args.export_fused, runner) if args.export_fused else None
+    try:
+        records = evaluate(dataset, runner, runnable, args.out, identity=identity, fresh=args.fresh,
+                           progress=not args.no_progress, on_frame=exporter)
+    except ValueError as err:
+        print(f"eval.py: error: {err}", file=sys.stderr)
+        return 2
+    names = {m.name for m in runnable}
+    records = [r for r in records if r.get("method") in names or r["kind"] == "bad_frame"]
+    results = report.aggregate(records)
+    counts = report.count_problems(records, len(dataset), skipped)
+    paths = report.write_report(args.out, results, counts, title=identity)
+    pngs = [] if args.no_figures else figures.write_figures(args.out, results)
+    _summary(results, counts, paths + pngs, exporter, time.perf_counter() - start)
+    return 0
+
+
+def _summary(results, counts, paths, exporter, seconds: float) -> None:
+    metric = "depth_rmse" if any(v.get("depth_rmse") is not None for v in results.get("all", {}).values()) \
+        else "disp_mae"
+    header, rows = report.table_rows(results, metric)
+    print(f"\n{report.TABLE_METRICS[metric][0]} ({report.TABLE_METRICS[metric][1]}):")
+    widths = [max(len(r[i]) for r in [header] + rows) for i in range(len(header))]
+    for r in [header] + rows:
+        print("  " + "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths))))
+    print(f"frames: {counts['frames']} ({counts['frames_scored']} scored, {counts['unreadable_frames']} unreadable, "
+          f"{counts['frames_without_lidar']} without LiDAR points, {counts['frames_without_dense_gt']} without "
+          f"dense ground truth); method errors: {counts['method_errors']}")
+    for e in counts["unreadable"][:5] + counts["errors"][:5]:
+        print(f"  {e}")
+    if exporter is not None:
+        print(f"fused images: {exporter.root} ({exporter.written} written)")
+    print("wrote " + ", ".join(str(p) for p in paths))
+    print(f"done in {seconds:.1f} s")

@@ -1,0 +1,203 @@
+"""The method registry: which stereo matcher runs on which input image.
+
+A method is a matcher on an input: RAFT-Stereo (`raft-*`) or OpenCV's StereoSGBM (`sgbm-*`, training free) on
+RGB, on NIR repeated to three channels, or on a fused image (HSV, YCbCr, adaptive high-pass, Bayesian, the
+learned HSVNet image fusion), plus the paper's feature-fusion stereo model (`feature-fusion`, RGB and NIR in).
+The paper's table compares RAFT-Stereo on RGB, on NIR, on HSV fusion, on learned image fusion, and feature
+fusion (reference notes, section 6); the other rows are the extra baselines the evaluation adds.
+
+`Runner(...)` holds the loaded models and computes, per frame, each input once (a per-frame cache shared by
+the matchers) and each method's (H, W) float32 disparity in pixels.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import fnmatch
+from typing import Any
+
+import cv2
+import jax
+import numpy as np
+
+INPUTS = ("rgb", "nir", "hsv", "ycbcr", "adaptive", "bayesian", "learned")
+FUSED_INPUTS = ("hsv", "ycbcr", "adaptive", "bayesian", "learned")
+INPUT_LABELS = {"rgb": "RGB", "nir": "NIR", "hsv": "HSV fusion", "ycbcr": "YCbCr fusion",
+                "adaptive": "adaptive fusion", "bayesian": "Bayesian fusion", "learned": "learned image fusion"}
+MATCHER_LABELS = {"raft": "RAFT-Stereo", "sgbm": "SGBM"}
+
+
+@dataclasses.dataclass(frozen=True)
+class Method:
+    """One row of the tables: `name` (command-line id), `label` (table text), `matcher`, `input`, `needs`
+    (the model weights it needs: a subset of {"raft", "image_fusion", "feature_fusion"})."""
+
+    name: str
+    label: str
+    matcher: str
+    input: str | None
+    needs: frozenset
+
+
+def _make_registry() -> dict[str, Method]:
+    methods = {}
+    for matcher in ("raft", "sgbm"):
+        for inp in INPUTS:
+            needs = set()
+            if matcher == "raft":
+                needs.add("raft")
+            if inp == "learned":
+                needs.add("image_fusion")
+            methods[f"{matcher}-{inp}"] = Method(f"{matcher}-{inp}", f"{MATCHER_LABELS[matcher]} / "
+                                                 f"{INPUT_LABELS[inp]}", matcher, inp, frozenset(needs))
+        if matcher == "raft":  # the paper's own method sits after the RAFT-Stereo rows
+            methods["feature-fusion"] = Method("feature-fusion", "feature fusion (RGB-NIR stereo)",
+                                               "feature-fusion", None, frozenset({"feature_fusion"}))
+    return methods
+
+
+METHODS = _make_registry()
+
+
+def select_methods(spec: str | list[str] | None) -> list[Method]:
+    """Methods named by `spec`: comma/space separated names or shell patterns (`sgbm-*`), or "all" / None.
+
+    Raises ValueError naming `methods` for a name matching nothing.  Order is the registry's (paper) order.
+    """
+    if spec is None:
+        return list(METHODS.values())
+    items = spec if isinstance(spec, (list, tuple)) else [spec]
+    words = [w for item in items for w in str(item).replace(",", " ").split()]
+    chosen = set()
+    for word in words or ["all"]:
+        hits = list(METHODS) if word == "all" else fnmatch.filter(METHODS, word)
+        if not hits:
+            raise ValueError(f"methods: {word!r} matches no method; known: {', '.join(METHODS)}")
+        chosen.update(hits)
+    return [m for name, m in METHODS.items() if name in chosen]
+
+
+def required_inputs(methods: list[Method]) -> list[str]:
+    """The input images the methods need, in `INPUTS` order."""
+    used = {m.input for m in methods if m.input}
+    return [i for i in INPUTS if i in used]
+
+
+def default_max_disparity(width: int) -> int:
+    """SGBM's search range when none is given: a quarter of the width, a multiple of 16, in 16..256 px."""
+    return int(min(256, max(16, 16 * int(np.ceil(width / 4 / 16)))))
+
+
+def _fill_invalid(disp: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Fill invalid pixels row by row with the smaller (farther) of the nearest valid values left and right."""
+    h, w = disp.shape
+    cols = np.arange(w)
+    left_idx = np.maximum.accumulate(np.where(valid, cols, -1), axis=1)
+    right_idx = np.flip(np.minimum.accumulate(np.flip(np.where(valid, cols, w), 1), axis=1), 1)
+    rows = np.arange(h)[:, None]
+    big = np.float32(np.inf)
+    left = np.where(left_idx >= 0, disp[rows, np.clip(left_idx, 0, w - 1)], big)
+    right = np.where(right_idx < w, disp[rows, np.clip(right_idx, 0, w - 1)], big)
+    filled = np.where(valid, disp, np.minimum(left, right))
+    fallback = np.median(disp[valid]) if valid.any() else 1.0
+    return np.where(np.isfinite(filled), filled, fallback).astype(np.float32)
+
+
+def sgbm_disparity(left, right, max_disparity: int, block_size: int = 5) -> tuple[np.ndarray, float]:
+    """OpenCV StereoSGBM (3-way) on (H, W, 3) 0..255 images: ((H, W) float32 px with holes filled, density).
+
+    The views are padded on the left by `max_disparity` columns so the left border gets estimates too; the
+    pixels SGBM rejects (uniqueness, left-right check, speckles) are filled by `_fill_invalid`; `density` is
+    the share it did estimate.
+    """
+    if max_disparity < 16 or max_disparity % 16:
+        raise ValueError(f"max_disparity must be a positive multiple of 16, got {max_disparity!r}")
+    left = np.clip(np.rint(np.asarray(left, np.float32)), 0, 255).astype(np.uint8)
+    right = np.clip(np.rint(np.asarray(right, np.float32)), 0, 255).astype(np.uint8)
+    pad = ((0, 0), (max_disparity, 0), (0, 0))
+    lp, rp = np.pad(left, pad, mode="edge"), np.pad(right, pad, mode="edge")
+    matcher = cv2.StereoSGBM_create(minDisparity=0, numDisparities=max_disparity, blockSize=block_size,
+                                    P1=8 * 3 * block_size ** 2, P2=32 * 3 * block_size ** 2, disp12MaxDiff=1,
+                                    uniquenessRatio=10, speckleWindowSize=100, speckleRange=2,
+                                    mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)
+    raw = matcher.compute(lp, rp)[:, max_disparity:].astype(np.float32) / 16.0  # fixed point, 4 bits
+    valid = raw > 0
+    return _fill_invalid(raw, valid), float(valid.mean())
+
+
+
+def _classical(name: str):
+    from rgbnir_jax.fusion import classical
+
+    fn = {"hsv": classical.hsv_fusion, "ycbcr": classical.ycbcr_fusion,
+          "adaptive": classical.high_pass_fusion, "bayesian": classical.bayesian_fusion}[name]
+    # only the Bayesian fusion's EM / TV loop gains from jit; jitting the others makes XLA constant-fold
+    # their box filters for seconds
+    return jax.jit(fn) if name == "bayesian" else fn
+
+
+class MethodRunner:
+    """Runs methods on frames with the loaded models.
+
+    Args:
+      models: {"raft": StereoModel, "image_fusion": ImageFusionModel, "feature_fusion": FeatureFusionModel};
+        absent or None entries make the methods needing them unavailable.
+      raft_iters, feature_fusion_iters: GRU iterations (None: each model's default).
+      max_disparity: SGBM's search range in px (None: `default_max_disparity(width)`).
+    """
+
+    def __init__(self, models: dict[str, Any] | None = None, *, raft_iters: int | None = None,
+                 feature_fusion_iters: int | None = None, max_disparity: int | None = None):
+        self.models = {k: v for k, v in (models or {}).items() if v is not None}
+        self.raft_iters, self.feature_fusion_iters = raft_iters, feature_fusion_iters
+        self.max_disparity = max_disparity
+        self._fusions: dict[str, Any] = {}
+
+    def missing(self, method: Method) -> list[str]:
+        """The model weights `method` needs that are not loaded (empty: it can run)."""
+        return sorted(n for n in method.needs if n not in self.models)
+
+    def input_pair(self, frame: dict, name: str, cache: dict) -> tuple[np.ndarray, np.ndarray]:
+        """(left, right) (H, W, 3) float32 0..255 of input `name` for `frame`, computed once per `cache`."""
+        if name in cache:
+            return cache[name]
+        rgb = np.stack([frame["rgb_left"], frame["rgb_right"]]).astype(np.float32)
+        nir = np.stack([frame["nir_left"], frame["nir_right"]]).astype(np.float32)
+        if nir.ndim == 3:
+            nir = nir[..., None]
+        if name == "rgb":
+            pair = rgb
+        elif name == "nir":
+            pair = np.repeat(nir, 3, axis=-1)
+        elif name == "learned":
+            if "image_fusion" not in self.models:
+                raise ValueError("input 'learned' needs the image-fusion model, which is not loaded")
+            fuse = self.models["image_fusion"].fuse  # one view at a time: its statistics are per batch
+            pair = np.stack([np.asarray(fuse(rgb[i:i + 1], nir[i:i + 1]))[0] for i in range(2)])
+        elif name in FUSED_INPUTS:
+            if name not in self._fusions:
+                self._fusions[name] = _classical(name)
+            pair = np.asarray(self._fusions[name](rgb, nir))
+        else:
+            raise ValueError(f"input must be one of {INPUTS}, got {name!r}")
+        cache[name] = (np.asarray(pair[0], np.float32), np.asarray(pair[1], np.float32))
+        return cache[name]
+
+    def disparity(self, method: Method, frame: dict, cache: dict) -> tuple[np.ndarray, dict]:
+        """((H, W) float32 disparity of the left view in px, extra per-frame info such as SGBM's density)."""
+        missing = self.missing(method)
+        if missing:
+            raise ValueError(f"method {method.name} needs {', '.join(missing)} weights, not loaded")
+        if method.matcher == "feature-fusion":
+            nir_l, nir_r = (np.asarray(frame[k], np.float32) for k in ("nir_left", "nir_right"))
+            out = self.models["feature_fusion"].disparity(
+                np.asarray(frame["rgb_left"], np.float32), np.asarray(frame["rgb_right"], np.float32),
+                nir_l, nir_r, iters=self.feature_fusion_iters)
+            return np.asarray(out)[0].astype(np.float32), {}
+        left, right = self.input_pair(frame, method.input, cache)
+        if method.matcher == "raft":
+            out = self.models["raft"].disparity(left, right, iters=self.raft_iters)
+            return np.asarray(out)[0].astype(np.float32), {}
+        max_disp = self.max_disparity or default_max_disparity(left.shape[1])
+        disp, density = sgbm_disparity(left, right, max_disp)
+        return disp, {"density": density}

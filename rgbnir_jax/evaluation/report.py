@@ -1,0 +1,137 @@
+"""Pooling the per-frame records into `results.json`, and the tables in the paper's layout (markdown, CSV).
+
+`results.json` is `{condition: {method: {metric: value}}}`: conditions are the lighting groups present (in
+the order day, night, indoor, dark-indoor, then others) and `all`; metrics are those of `metrics.py` pooled
+over the condition's frames, plus `frames` (frames scored) and, for SGBM, `density` (mean share of pixels it
+estimated before hole filling).  Undefined values (no ground truth of that kind) are `null`.  Counts of what
+could not be scored go to `counts.json` and the markdown report.
+
+Tables: one per metric, a row per method (the paper's order: RAFT-Stereo on RGB, NIR, the fusions, feature
+fusion, then the SGBM rows), a column per condition and `all`.  The depth-RMSE table also shows the paper's
+published number on its real test set (reference notes, section 6) for the methods it reports.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import pathlib
+
+from . import metrics
+from .methods import METHODS
+from .sequence import CONDITIONS
+
+TABLE_METRICS = {  # name: (title, unit, digits)
+    "depth_rmse": ("Depth RMSE", "m, lower is better", 3), "depth_mae": ("Depth MAE", "m, lower is better", 3),
+    "delta1": ("delta < 1.25", "share, higher is better", 3), "delta2": ("delta < 1.25^2", "share", 3),
+    "delta3": ("delta < 1.25^3", "share", 3), "disp_mae": ("Disparity MAE", "px, lower is better", 3),
+    "disp_rmse": ("Disparity RMSE", "px, lower is better", 3),
+    "disp_lt1": ("Disparity error < 1 px", "share, higher is better", 3),
+    "disp_lt3": ("Disparity error < 3 px", "share", 3), "disp_lt5": ("Disparity error < 5 px", "share", 3),
+}
+PAPER_DEPTH_RMSE_M = {"raft-rgb": 8.943, "raft-nir": 9.646, "raft-hsv": 7.692, "raft-learned": 7.567,
+                      "feature-fusion": 6.747}
+
+
+def _clean(value):
+    return None if isinstance(value, float) and not math.isfinite(value) else value
+
+
+def latest_results(records: list[dict]) -> dict[tuple[int, str], dict]:
+    """{(index, method): record} of the `result` records (a later record of a pair replaces an earlier one)."""
+    return {(r["index"], r["method"]): r for r in records if r["kind"] == "result"}
+
+
+def aggregate(records: list[dict]) -> dict:
+    """results.json's dict from the runner's records (see module doc)."""
+    results = latest_results(records).values()
+    present = {r["condition"] for r in results}
+    conditions = [c for c in CONDITIONS if c in present] + sorted(present - set(CONDITIONS))
+    order = [m for m in METHODS if any(r["method"] == m for r in results)]
+    order += sorted({r["method"] for r in results} - set(order))
+    out = {}
+    for condition in conditions + ["all"]:
+        table = {}
+        for method in order:
+            rows = [r for r in results if r["method"] == method and condition in ("all", r["condition"])]
+            if not rows:
+                continue
+            values = metrics.finish_disparity(metrics.pool_stats(r["disparity"] for r in rows if r["disparity"]))
+            values.update(metrics.finish_depth(metrics.pool_stats(r["depth"] for r in rows if r["depth"])))
+            values["frames"] = len(rows)
+            dens = [r["extra"]["density"] for r in rows if "density" in r.get("extra", {})]
+            if dens:
+                values["density"] = sum(dens) / len(dens)
+            table[method] = {k: _clean(v) for k, v in values.items()}
+        out[condition] = table
+    return out
+
+
+def count_problems(records: list[dict], n_frames: int, skipped_methods: dict[str, str]) -> dict:
+    """Counts for the report: frames, unreadable frames, frames without LiDAR points / dense GT, errors."""
+    results = list(latest_results(records).values())
+    by_frame: dict[int, list] = {}
+    for r in results:
+        by_frame.setdefault(r["index"], []).append(r)
+    bad = [r for r in records if r["kind"] == "bad_frame"]
+    errors = [r for r in records if r["kind"] == "method_error"]
+    return {
+        "frames": n_frames, "frames_scored": len(by_frame), "unreadable_frames": len(bad),
+        "unreadable": [f"frame {r['index']}: {r['error']}" for r in bad[:20]],
+        "frames_without_lidar": sum(1 for rs in by_frame.values() if not rs[0]["depth"]),
+        "frames_without_dense_gt": sum(1 for rs in by_frame.values() if not rs[0]["disparity"]),
+        "method_errors": len(errors),
+        "errors": [f"{r['method']} on {r['frame_id']}: {r['error']}" for r in errors[:20]],
+        "skipped_methods": dict(skipped_methods),
+    }
+
+
+def _fmt(value, digits: int) -> str:
+    return "-" if value is None else f"{value:.{digits}f}"
+
+
+def table_rows(results: dict, metric: str) -> tuple[list[str], list[list[str]]]:
+    """Header and rows of one metric's table (method label, one cell per condition, paper number)."""
+    conditions = list(results)
+    methods = [m for m in METHODS if any(m in results[c] for c in conditions)]
+    methods += sorted({m for c in conditions for m in results[c]} - set(methods))
+    digits = TABLE_METRICS[metric][2]
+    header = ["method"] + conditions + (["paper (real test set)"] if metric == "depth_rmse" else [])
+    rows = []
+    for m in methods:
+        row = [METHODS[m].label if m in METHODS else m]
+        row += [_fmt(results[c].get(m, {}).get(metric), digits) for c in conditions]
+        if metric == "depth_rmse":
+            row.append(_fmt(PAPER_DEPTH_RMSE_M.get(m), 3))
+        rows.append(row)
+    return header, rows
+
+
+def write_report(out, results: dict, counts: dict, *, title: str) -> list[pathlib.Path]:
+    """Write results.json, counts.json, results.md and results.csv under `out`; returns their paths."""
+    out = pathlib.Path(out)
+    paths = [out / "results.json", out / "counts.json", out / "results.md", out / "results.csv"]
+    paths[0].write_text(json.dumps(results, indent=1))
+    paths[1].write_text(json.dumps(counts, indent=1))
+    lines = [f"# Evaluation: {title}", ""]
+    with open(paths[3], "w", newline="") as f:
+        writer = csv.writer(f)
+        for metric, (name, unit, _) in TABLE_METRICS.items():
+            header, rows = table_rows(results, metric)
+            if not rows or all(set(r[1:len(results) + 1]) == {"-"} for r in rows):
+                continue
+            lines += [f"## {name} ({unit})", "", "| " + " | ".join(header) + " |",
+                      "|" + "|".join(["---"] + ["---:"] * (len(header) - 1)) + "|"]
+            lines += ["| " + " | ".join(r) + " |" for r in rows] + [""]
+            writer.writerow(["metric"] + header)
+            writer.writerows([[metric] + r for r in rows])
+    lines += ["## Counts", "", f"- frames: {counts['frames']}, scored: {counts['frames_scored']}, "
+              f"unreadable: {counts['unreadable_frames']}",
+              f"- frames without LiDAR points (no depth metrics): {counts['frames_without_lidar']}",
+              f"- frames without dense ground truth (no disparity metrics): {counts['frames_without_dense_gt']}",
+              f"- method errors: {counts['method_errors']}"]
+    lines += [f"  - {e}" for e in counts["errors"]] + [f"- unreadable: {e}" for e in counts["unreadable"]]
+    lines += [f"- skipped {m}: {why}" for m, why in counts["skipped_methods"].items()]
+    paths[2].write_text("\n".join(lines) + "\n")
+    return paths

@@ -1,0 +1,187 @@
+"""The evaluation loop: frames x methods, one record per (frame, method) appended as it is computed.
+
+Files under `out/`:
+- `run.json`: what is evaluated (the dataset's identity); a rerun with the same `out` and another dataset is
+  refused unless `fresh=True`.
+- `frames.jsonl`: one JSON record per line, flushed and synced after each, so an interrupted evaluation loses
+  at most the method it was running.  Kinds: `result` (index, frame_id, condition, method, additive
+  `disparity` / `depth` statistics of `metrics.py` or None, seconds, extra), `bad_frame` (unreadable frame
+  and its error), `method_error` (a method that raised on a frame).  On a rerun the records already there
+  are kept and only the missing (frame, method) pairs are computed; a torn last line is dropped.
+- `figdata/<condition>/`: the inputs, ground truth and every method's disparity of the first frame of each
+  condition (the figure frame), as `.npy`, written before the frame's records so a resumed run has them.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import shutil
+import time
+from typing import Callable
+
+import numpy as np
+from tqdm import tqdm
+
+from . import metrics
+from .methods import Method, MethodRunner
+
+FRAMES_FILE = "frames.jsonl"
+RUN_FILE = "run.json"
+FIGDATA = "figdata"
+
+
+def read_records(path) -> list[dict]:
+    """Records of a `frames.jsonl`, dropping (and truncating the file at) a torn last line."""
+    path = pathlib.Path(path)
+    if not path.exists():
+        return []
+    records, good_bytes = [], 0
+    with open(path, "rb") as f:
+        for line in f:
+            try:
+                records.append(json.loads(line))
+            except json.JSONDecodeError:
+                break
+            good_bytes += len(line)
+    if good_bytes != path.stat().st_size:
+        with open(path, "r+b") as f:
+            f.truncate(good_bytes)
+    return records
+
+
+def _append(f, record: dict) -> None:
+    f.write(json.dumps(record) + "\n")
+    f.flush()
+    os.fsync(f.fileno())
+
+
+def _prepare_out(out: pathlib.Path, identity: str, n_frames: int, fresh: bool) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    run_path = out / RUN_FILE
+    info = {"dataset": identity, "frames": n_frames}
+    if fresh:
+        (out / FRAMES_FILE).unlink(missing_ok=True)
+        shutil.rmtree(out / FIGDATA, ignore_errors=True)
+    elif run_path.exists() and (out / FRAMES_FILE).exists():
+        old = json.loads(run_path.read_text())
+        if old != info:
+            raise ValueError(f"out: {out} holds results of {old['dataset']!r} ({old['frames']} frames), not of "
+                             f"{identity!r} ({n_frames} frames); pass --fresh or another --out")
+    run_path.write_text(json.dumps(info, indent=1))
+
+
+def _figure_dir(out: pathlib.Path, frame: dict, index: int) -> pathlib.Path | None:
+    """figdata/<condition>/ when `frame` is (or becomes) its condition's figure frame, else None."""
+    folder = out / FIGDATA / str(frame.get("condition", "unknown"))
+    meta = folder / "meta.json"
+    if meta.exists():
+        return folder if json.loads(meta.read_text())["index"] == index else None
+    folder.mkdir(parents=True, exist_ok=True)
+    np.save(folder / "rgb.npy", np.asarray(frame["rgb_left"]))
+    np.save(folder / "nir.npy", np.asarray(frame["nir_left"]))
+    np.save(folder / "gt.npy", np.asarray(frame.get("disparity", np.full(np.shape(frame["rgb_left"])[:2],
+                                                                          np.nan)), np.float32))
+    meta.write_text(json.dumps({"index": index, "frame_id": str(frame["frame_id"])}))
+    return folder
+
+
+def _frame_stats(pred: np.ndarray, frame: dict) -> tuple[dict | None, dict | None]:
+    gt = frame.get("disparity")
+    disp = None
+    if gt is not None and np.isfinite(gt).any():
+        disp = metrics.disparity_stats(pred, gt)
+    uvd = frame.get("lidar_uvd")
+    depth = None
+    if uvd is not None and len(uvd):
+        cal = frame["calibration"]
+        depth = metrics.depth_stats(pred, uvd, cal["fx"], cal["baseline_m"])
+    return disp, depth
+
+
+def _postfix(running: dict[str, dict], methods: list[Method]) -> dict:
+    """Running pooled numbers for the progress bar: depth RMSE (m) where there is LiDAR, else disparity MAE."""
+    out = {}
+    for m in methods[:5]:
+        r = running.get(m.name)
+        if not r:
+            continue
+        if r["depth"]:
+            out[m.name] = f"{metrics.finish_depth(metrics.pool_stats(r['depth']))['depth_rmse']:.2f}m"
+        elif r["disparity"]:
+            out[m.name] = f"{metrics.finish_disparity(metrics.pool_stats(r['disparity']))['disp_mae']:.2f}px"
+    return out
+
+
+def evaluate(dataset, runner: MethodRunner, methods: list[Method], out, *, identity: str, fresh: bool = False,
+             progress: bool = True, on_frame: Callable[[dict, dict], None] | None = None) -> list[dict]:
+    """Evaluate `methods` on every frame of `dataset`, resuming from `out/frames.jsonl`; returns all records.
+
+    Args:
+      dataset: `len()` and `[i]` -> item of the data contract (`rgbnir_jax.data.open_dataset`, or
+        `ProceduralSequence`); an item that raises (DataError, OSError, ValueError) is counted as unreadable.
+      runner: computes disparities (methods it lacks weights for must be filtered out before).
+      methods: the methods to run.
+      out: output folder.  identity: names the dataset in `run.json`.  fresh: discard earlier records.
+      on_frame: called as `on_frame(frame, input_cache)` on each loaded frame (e.g. to export fused images);
+        when given, frames whose results are all there are still loaded.
+    """
+    out = pathlib.Path(out)
+    _prepare_out(out, identity, len(dataset), fresh)
+    records = read_records(out / FRAMES_FILE)
+    done: dict[int, set] = {}
+    running: dict[str, dict] = {}
+    for r in records:
+        done.setdefault(r["index"], set()).add(r.get("method", "*"))
+        if r["kind"] == "result":
+            slot = running.setdefault(r["method"], {"disparity": [], "depth": []})
+            for key in ("disparity", "depth"):
+                if r[key]:
+                    slot[key].append(r[key])
+    names = {m.name for m in methods}
+    bar = tqdm(total=len(dataset), desc="eval", unit="frame", disable=not progress, dynamic_ncols=True)
+    with open(out / FRAMES_FILE, "a") as f:
+        for index in range(len(dataset)):
+            have = done.get(index, set())
+            todo = [m for m in methods if m.name not in have]
+            if "*" in have or (not todo and on_frame is None):
+                bar.update(1)
+                continue
+            try:
+                frame = dataset[index]
+            except (ValueError, OSError, KeyError) as err:  # DataError is a ValueError
+                _append(f, {"kind": "bad_frame", "index": index, "method": "*",
+                            "error": f"{type(err).__name__}: {err}"})
+                bar.update(1)
+                continue
+            cache: dict = {}
+            fig = _figure_dir(out, frame, index)
+            base = {"index": index, "frame_id": str(frame["frame_id"]),
+                    "condition": str(frame.get("condition", "unknown"))}
+            for method in todo:
+                start = time.perf_counter()
+                try:
+                    pred, extra = runner.disparity(method, frame, cache)
+                except Exception as err:  # noqa: BLE001 -- one failing method must not end the evaluation
+                    _append(f, {"kind": "method_error", **base, "method": method.name,
+                                "error": f"{type(err).__name__}: {err}"})
+                    continue
+                seconds = time.perf_counter() - start
+                disp, depth = _frame_stats(pred, frame)
+                if fig is not None:
+                    np.save(fig / f"method_{method.name}.npy", pred)
+                    if method.input and method.input not in ("rgb", "nir"):
+                        np.save(fig / f"input_{method.input}.npy", cache[method.input][0])
+                _append(f, {"kind": "result", **base, "method": method.name, "disparity": disp, "depth": depth,
+                            "seconds": seconds, "extra": extra})
+                slot = running.setdefault(method.name, {"disparity": [], "depth": []})
+                for key, value in (("disparity", disp), ("depth", depth)):
+                    if value:
+                        slot[key].append(value)
+            if on_frame is not None:
+                on_frame(frame, cache)
+            bar.set_postfix(_postfix(running, [m for m in methods if m.name in names]), refresh=False)
+            bar.update(1)
+    bar.close()
+    return read_records(out / FRAMES_FILE)

@@ -1,0 +1,93 @@
+"""The built-in test sequence: procedural scenes rendered under each lighting preset, with dense ground truth.
+
+`ProceduralSequence(frames_per_condition, size, seed)` behaves like `rgbnir_jax.data.open_dataset(...)`: `len()`
+and `[i]` -> an item of the data contract (`rgb_left`, `rgb_right` (H, W, 3) uint8, `nir_left`, `nir_right`
+(H, W, 1) uint8, `frame_id`, `condition`, `disparity` (H, W) float32 px, `lidar_uvd` (M, 3), `calibration`).
+
+The same `frames_per_condition` scenes are rendered under every preset (day, night, indoor, dark-indoor), so
+the conditions differ only in the lighting: a paired comparison.  Items are rendered on access (deterministic
+from `seed`), nothing is written to disk.  `lidar_uvd` holds `lidar_points` pixels drawn from the dense ground
+truth (a stand-in for the real set's LiDAR, so that the depth metrics run on the built-in sequence too).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import numpy as np
+
+CONDITIONS = ("day", "night", "indoor", "dark-indoor")
+
+
+@functools.lru_cache(maxsize=8)
+def _scene(seed: int, height: int, width: int) -> dict:
+    from acquisition.synthetic import procedural_scene
+
+    return procedural_scene(seed, height, width)
+
+
+class ProceduralSequence:
+    """Procedural RGB-NIR stereo frames; frame i is scene `i % frames_per_condition` under condition
+    `CONDITIONS[i // frames_per_condition]` (restricted to `conditions`).
+
+    Args:
+      frames_per_condition: scenes per lighting preset (>= 1).
+      size: (height, width) in pixels (each >= 32).
+      seed: scene and noise seed.
+      conditions: subset of `CONDITIONS` to render.
+      lidar_points: LiDAR-like points per frame sampled from the ground truth (0: none).
+    """
+
+    def __init__(self, frames_per_condition: int = 4, size=(120, 160), seed: int = 0,
+                 conditions=CONDITIONS, lidar_points: int = 2000):
+        if int(frames_per_condition) < 1:
+            raise ValueError(f"frames_per_condition must be >= 1, got {frames_per_condition!r}")
+        if len(size) != 2 or min(int(s) for s in size) < 32:
+            raise ValueError(f"size must be (height, width), each >= 32, got {size!r}")
+        bad = [c for c in conditions if c not in CONDITIONS]
+        if bad or not conditions:
+            raise ValueError(f"conditions must be a non-empty subset of {CONDITIONS}, got {conditions!r}")
+        if int(lidar_points) < 0:
+            raise ValueError(f"lidar_points must be >= 0, got {lidar_points!r}")
+        self.frames_per_condition = int(frames_per_condition)
+        self.size = (int(size[0]), int(size[1]))
+        self.seed = int(seed)
+        self.conditions = tuple(conditions)
+        self.lidar_points = int(lidar_points)
+
+    def __len__(self) -> int:
+        return self.frames_per_condition * len(self.conditions)
+
+    def describe(self) -> str:
+        """One line naming the sequence (also its identity for resuming)."""
+        h, w = self.size
+        return (f"procedural sequence: {self.frames_per_condition} scenes x {len(self.conditions)} conditions "
+                f"({', '.join(self.conditions)}), {h}x{w} px, seed {self.seed}")
+
+    def __getitem__(self, index: int) -> dict:
+        if not -len(self) <= index < len(self):
+            raise IndexError(f"frame {index} out of range for {len(self)} frames")
+        index %= len(self)
+        from acquisition.synthetic import render_stereo
+
+        condition = self.conditions[index // self.frames_per_condition]
+        scene_index = index % self.frames_per_condition
+        scene = _scene(self.seed * 1000 + scene_index, *self.size)
+        key = jax.random.fold_in(jax.random.fold_in(jax.random.key(self.seed), scene_index),
+                                 CONDITIONS.index(condition))
+        views = render_stereo(key, scene, condition)
+        K = np.asarray(scene["K"], np.float64)
+        disparity = np.asarray(scene["disparity_left"], np.float32)
+        rng = np.random.default_rng([self.seed, scene_index])
+        v = rng.integers(0, self.size[0], self.lidar_points)
+        u = rng.integers(0, self.size[1], self.lidar_points)
+        lidar_uvd = np.stack([u, v, disparity[v, u]], axis=1).astype(np.float32)
+        return {
+            "rgb_left": views["rgb_left"], "rgb_right": views["rgb_right"],
+            "nir_left": views["nir_left"], "nir_right": views["nir_right"],
+            "frame_id": f"{condition}-{scene_index:03d}", "condition": condition,
+            "disparity": disparity, "lidar_uvd": lidar_uvd,
+            "calibration": {"fx": float(K[0, 0]), "baseline_m": float(scene["baseline"]), "K_left": K,
+                            "K_right": K},
+        }
