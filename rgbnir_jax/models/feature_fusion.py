@@ -150,6 +150,7 @@ def feature_fusion_forward(model: RAFTStereoFusion, variables, rgb_left, rgb_rig
         net, x1 = carry
         outs = []
         for volume in cfg.schedule:
+            x1 = jax.lax.stop_gradient(x1)  # the release detaches coords1 before every GRU update
             corr = lookup_corr(pyramids[volume], x1, cfg.corr_radius).astype(model.dtype)
             flow_x = (x1 - x0).astype(model.dtype)
             flow = jnp.stack([flow_x, jnp.zeros_like(flow_x)], axis=-1)
