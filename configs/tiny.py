@@ -1,0 +1,30 @@
+"""A small RAFT-Stereo on procedurally rendered RGB stereo pairs: trains on a 2-core CPU in a few minutes.
+For tests and smoke runs.
+
+    python train.py --config configs/tiny.py --workdir /tmp/tinyrun
+    python train.py --config configs/tiny.py --config.num_steps=20 --workdir /tmp/tinyrun2
+"""
+
+from rgbnir_jax.training.config import base_config, procedural_source
+
+
+def get_config():
+    c = base_config()
+    c.task = "raft_stereo"
+    c.model.hidden_dims = (32, 32, 32)
+    c.model.n_downsample = 3
+    c.model.n_gru_layers = 1
+    c.model.corr_levels = 2
+    c.model.shared_backbone = True
+    c.train_iters = 4
+    c.num_steps = 300
+    c.batch_size = 4
+    c.seed = 0
+    c.log_every = 10
+    c.checkpoint_every = 100
+    c.keep_checkpoints = 2
+    c.optim.learning_rate = 1e-3
+    c.data.train = procedural_source(num_scenes=64, height=48, width=80, seed=0, render=True)
+    c.data.crop = (32, 64)
+    c.data.augment = False
+    return c

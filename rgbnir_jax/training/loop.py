@@ -1,0 +1,119 @@
+"""The trainer: `train(config, workdir)` builds the task, state, data, sharded step, checkpoints and logs,
+resumes from the latest checkpoint in `workdir`, and runs to `config.num_steps`."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import time
+
+import jax
+import numpy as np
+
+from rgbnir_jax.training import sharding
+from rgbnir_jax.training.checkpointing import Checkpointer, abstract_like
+from rgbnir_jax.training.config import validate
+from rgbnir_jax.training.data import build_source, to_device_batch
+from rgbnir_jax.training.logging import RunLogger
+from rgbnir_jax.training.plots import plot_loss_curve
+from rgbnir_jax.training.state import create_state, make_optimizer, param_paths, trainable_labels
+from rgbnir_jax.training.step import make_train_step
+from rgbnir_jax.training.tasks import make_task
+
+__all__ = ["train", "NonFiniteError"]
+
+
+class NonFiniteError(FloatingPointError):
+    """The loss or the gradient became NaN or inf; the run stopped without saving the bad state."""
+
+
+def _count(tree) -> int:
+    return int(sum(np.size(x) for x in jax.tree_util.tree_leaves(tree)))
+
+
+def _check_finite(state, metrics, ckpt: Checkpointer) -> None:
+    bad = int(jax.device_get(state.bad_step))
+    if bad >= 0:
+        raise NonFiniteError(
+            f"non-finite loss or gradient at step {bad} (last metrics: loss={metrics.get('loss')}, "
+            f"grad_norm={metrics.get('grad_norm')}); stopping. No update was applied from that step on and nothing "
+            f"was saved after it; the latest good checkpoint is step {ckpt.latest_step()}.")
+
+
+def train(config, workdir: str | pathlib.Path) -> list[dict]:
+    """Train (or resume) the run of `config` in `workdir`; returns the logged metrics of this invocation."""
+    validate(config)  # every key, value and path, before any compilation
+    workdir = pathlib.Path(workdir)
+    d = config.distributed
+    sharding.initialize(d.coordinator_address, d.num_processes, d.process_id)
+    sharding.check_batch_size(config.batch_size, config.accum_steps)
+    mesh = sharding.make_mesh()
+    rep, split = sharding.replicated(mesh), sharding.batch_sharding(mesh)
+
+    task = make_task(config)
+    variables = task.init_variables()
+    labels = trainable_labels(variables["params"], frozen=tuple(config.frozen), trainable=tuple(config.trainable))
+    optimizer, schedule = make_optimizer(
+        labels, learning_rate=config.optim.learning_rate, weight_decay=config.optim.weight_decay,
+        total_steps=config.num_steps + config.optim.extra_schedule_steps,
+        warmup_fraction=config.optim.warmup_fraction, clip_norm=config.optim.clip_norm)
+    state = sharding.put_replicated(create_state(variables, optimizer, config.seed), rep)
+    del variables
+
+    source, shuffle = build_source(config.data, num_items=(config.num_steps + 1) * config.batch_size,
+                                   seed=config.seed)
+    from rgbnir_jax.data.pipeline import make_pipeline
+
+    pipeline = make_pipeline(source, batch_size=config.batch_size, crop=tuple(config.data.crop), seed=config.seed,
+                             shuffle=shuffle and config.data.shuffle, num_epochs=None, augment=config.data.augment,
+                             worker_count=config.data.workers)
+    batches = iter(pipeline)
+    ckpt = Checkpointer(workdir / "checkpoints", keep=config.keep_checkpoints)
+    start = 0
+    if ckpt.latest_step() is not None:
+        state, data_state, start = ckpt.restore(abstract_like(state))
+        batches.set_state(data_state)
+
+    flat_labels = jax.tree_util.tree_leaves(labels)
+    trainable_n = sum(int(np.prod(s.shape)) for s, l in zip(jax.tree_util.tree_leaves(state.params), flat_labels)
+                      if l == "trainable")
+    logger = RunLogger(workdir, total_steps=config.num_steps, start_step=start, batch_size=config.batch_size,
+                       progress=config.progress)
+    logger.write_run_info(config.to_json_best_effort(indent=1), {
+        "processes": jax.process_count(), "devices": jax.device_count(), "local_devices": jax.local_device_count(),
+        "platform": jax.devices()[0].platform, "parameters": _count(state.params), "trainable": trainable_n,
+        "frozen_paths": [p for p, l in zip(param_paths(state.params), flat_labels) if l == "frozen"],
+        "resumed_from": start})
+    logger.message(f"{sharding.describe()}; {_count(state.params) / 1e6:.3f}M parameters "
+                   f"({trainable_n / 1e6:.3f}M trainable); starting at step {start}")
+
+    step_fn = make_train_step(loss_fn=task.loss_fn, optimizer=optimizer, schedule=schedule, labels=labels,
+                              state_sharding=rep, batch_sharding=split, accum_steps=config.accum_steps)
+    rows = sharding.local_slice(config.batch_size)
+    history, stop = [], config.num_steps
+    if config.stop_after_steps:
+        stop = min(stop, start + config.stop_after_steps)
+    t0 = time.perf_counter()
+    try:
+        for step in range(start, stop):
+            host = to_device_batch(next(batches))
+            batch = sharding.global_batch({k: v[rows] for k, v in host.items()}, split)
+            state, metrics = step_fn(state, batch)
+            done = step + 1
+            logger.advance()
+            if done % config.log_every == 0 or done == config.num_steps:
+                metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
+                _check_finite(state, metrics, ckpt)
+                logger.log(done, metrics)
+                history.append({"step": done, **metrics})
+            if done % config.checkpoint_every == 0 or done == config.num_steps:
+                _check_finite(state, history[-1] if history else {}, ckpt)
+                ckpt.save(done, state, batches.get_state())
+        jax.block_until_ready(state)
+    finally:
+        logger.message(f"{len(history)} logged steps in {time.perf_counter() - t0:.1f} s")
+        logger.close()
+        ckpt.close()
+        if jax.process_index() == 0:
+            plot_loss_curve(workdir / "metrics.jsonl", workdir / "loss_curve.png")
+    return history

@@ -1,0 +1,176 @@
+"""Training losses as pure functions of arrays (no parameters, no state): jit-, vmap- and grad-safe.
+
+Conventions: disparities are positive, in pixels of the image they are given at, left view; images NHWC.
+`predictions` stacks every refinement update, (n, N, H, W), oldest first (the models' `flow_up`, negated).
+Every loss averages over the pixels (or points) it counts across the whole batch, so a batch split over
+devices gives the same value as one device; an empty mask gives 0, never NaN.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from rgbnir_jax.training.ssim import ssim
+
+__all__ = ["sequence_weights", "sequence_loss", "disparity_metrics", "lidar_loss", "lidar_sequence_loss",
+           "photometric_error", "warp_right_to_left", "occlusion_mask", "photometric_warp_loss",
+           "image_fusion_loss", "masked_mean"]
+
+
+def masked_mean(x: jax.Array, mask: jax.Array) -> jax.Array:
+    """Mean of `x` where `mask` (same shape); 0 when the mask is empty."""
+    mask = mask.astype(jnp.float32)
+    return jnp.sum(jnp.where(mask > 0, x, 0.0) * mask) / jnp.maximum(jnp.sum(mask), 1.0)
+
+
+def sequence_weights(n: int, *, gamma: float = 0.9) -> jax.Array:
+    """RAFT-Stereo's weights of n predictions: `g**(n - i - 1)` with `g = gamma**(15 / (n - 1))`; (n,)."""
+    if n < 1:
+        raise ValueError(f"need at least one prediction, got {n}")
+    g = gamma ** (15.0 / (n - 1)) if n > 1 else 1.0
+    return jnp.asarray([g ** (n - i - 1) for i in range(n)], jnp.float32)
+
+
+def _valid_target(target, valid, max_disparity):
+    ok = valid & jnp.isfinite(target) & (jnp.abs(jnp.nan_to_num(target)) < max_disparity)
+    return jnp.where(ok, target, 0.0), ok
+
+
+def sequence_loss(predictions: jax.Array, target: jax.Array, valid: jax.Array, *, gamma: float = 0.9,
+                  max_disparity: float = 700.0) -> jax.Array:
+    """The reference's sequence loss: sum_i w_i * mean |pred_i - target| over valid pixels.
+
+    Args:
+      predictions: (n, N, H, W) disparity of every update, px.
+      target: (N, H, W) ground-truth disparity, px (NaN where unknown).
+      valid: (N, H, W) bool; pixels with |target| >= max_disparity or non-finite target are dropped too.
+    Returns: scalar float32 (px).
+    """
+    target, ok = _valid_target(target, valid, max_disparity)
+    weights = sequence_weights(predictions.shape[0], gamma=gamma)
+    per_update = jax.vmap(lambda p: masked_mean(jnp.abs(p.astype(jnp.float32) - target), ok))(predictions)
+    return jnp.sum(weights * per_update)
+
+
+def disparity_metrics(prediction: jax.Array, target: jax.Array, valid: jax.Array, *,
+                      max_disparity: float = 700.0) -> dict[str, jax.Array]:
+    """End-point error and the reference's 1/3/5 px rates of one prediction (N, H, W) over valid pixels.
+
+    `px1`, `px3`, `px5` are the fractions of valid pixels whose error is below 1, 3 and 5 px (higher is
+    better; 1 - px3 is the usual "D1-like" bad-pixel rate), `epe` is the mean absolute error in px.
+    """
+    target, ok = _valid_target(target, valid, max_disparity)
+    err = jnp.abs(prediction.astype(jnp.float32) - target)
+    return {"epe": masked_mean(err, ok), **{f"px{k}": masked_mean((err < k).astype(jnp.float32), ok)
+                                            for k in (1, 3, 5)}}
+
+
+def _lidar_points(valid, max_points):
+    """(M,) flat indices of the first `max_points` valid pixels of one (H, W) map, and which are real."""
+    flat = valid.reshape(-1)
+    (idx,) = jnp.nonzero(flat, size=max_points, fill_value=0)
+    return idx, jnp.arange(max_points) < jnp.sum(flat)
+
+
+def lidar_loss(disparity: jax.Array, target: jax.Array, valid: jax.Array, fx: jax.Array, baseline: jax.Array,
+               *, radius: int = 5, max_points: int = 4096, min_disparity: float = 0.5) -> jax.Array:
+    """The paper's LiDAR loss: L1 in depth over a (2r+1)^2 box around every projected LiDAR point.
+
+    Args:
+      disparity: (N, H, W) predicted disparity, px.
+      target: (N, H, W) sparse LiDAR disparity (NaN elsewhere); valid: (N, H, W) bool, the LiDAR pixels.
+      fx: (N,) focal length, px; baseline: (N,) metres.  depth = fx * B / d (metres).
+      radius: box half-size r (5 in the paper); max_points: points kept per image (static shape; the first
+        ones in raster order); min_disparity: predictions are clamped to it before the division, px.
+    Returns: scalar, mean absolute depth error in metres over every in-image box pixel of every point.
+    """
+    n, h, w = disparity.shape
+    offsets = jnp.arange(-radius, radius + 1)
+
+    def one(disp, tgt, ok, f, b):
+        idx, pmask = _lidar_points(ok & jnp.isfinite(tgt), max_points)
+        v, u = idx // w, idx % w
+        depth_gt = f * b / jnp.maximum(jnp.nan_to_num(tgt.reshape(-1)[idx], nan=1.0), min_disparity)
+        vv = v[:, None, None] + offsets[None, :, None]
+        uu = u[:, None, None] + offsets[None, None, :]
+        inside = (vv >= 0) & (vv < h) & (uu >= 0) & (uu < w) & pmask[:, None, None]
+        d = disp[jnp.clip(vv, 0, h - 1), jnp.clip(uu, 0, w - 1)].astype(jnp.float32)
+        depth = f * b / jnp.maximum(d, min_disparity)
+        err = jnp.abs(depth - depth_gt[:, None, None])
+        return jnp.sum(jnp.where(inside, err, 0.0)), jnp.sum(inside.astype(jnp.float32))
+
+    total, count = jax.vmap(one)(disparity, target, valid, fx.astype(jnp.float32), baseline.astype(jnp.float32))
+    return jnp.sum(total) / jnp.maximum(jnp.sum(count), 1.0)
+
+
+def lidar_sequence_loss(predictions: jax.Array, target, valid, fx, baseline, *, gamma: float = 0.9,
+                        **kwargs) -> jax.Array:
+    """`lidar_loss` of every update, weighted like `sequence_loss`; predictions (n, N, H, W)."""
+    weights = sequence_weights(predictions.shape[0], gamma=gamma)
+    per_update = jax.vmap(lambda p: lidar_loss(p, target, valid, fx, baseline, **kwargs))(predictions)
+    return jnp.sum(weights * per_update)
+
+
+def photometric_error(x: jax.Array, y: jax.Array, *, l1_weight: float = 0.85, ssim_weight: float = 0.15,
+                      data_range: float = 255.0, window: int = 3) -> jax.Array:
+    """Per-pixel `l1_weight * |x - y| + ssim_weight * (1 - SSIM) / 2` on the 0..1 scale, channel mean.
+
+    x, y: (N, H, W, C) on 0..`data_range`.  Returns (N, H, W) float32 in [0, 1].
+    """
+    x = x.astype(jnp.float32) / data_range
+    y = y.astype(jnp.float32) / data_range
+    l1 = jnp.abs(x - y)
+    dssim = jnp.clip((1.0 - ssim(x, y, data_range=1.0, window=window)) / 2.0, 0.0, 1.0)
+    return jnp.mean(l1_weight * l1 + ssim_weight * dssim, axis=-1)
+
+
+def warp_right_to_left(right: jax.Array, disparity: jax.Array) -> jax.Array:
+    """Sample the right image at (x - d, y) with linear interpolation along x (border clamped).
+
+    right: (N, H, W, C); disparity: (N, H, W) px.  Returns (N, H, W, C) float32, the right view seen from the
+    left camera; differentiable in both arguments.
+    """
+    w = right.shape[2]
+    xs = jnp.arange(w, dtype=jnp.float32)[None, None, :] - disparity.astype(jnp.float32)
+    x0 = jnp.floor(xs)
+    frac = (xs - x0)[..., None]
+    i0 = jnp.clip(x0, 0, w - 1).astype(jnp.int32)[..., None]
+    i1 = jnp.clip(x0 + 1, 0, w - 1).astype(jnp.int32)[..., None]
+    right = right.astype(jnp.float32)
+    v0 = jnp.take_along_axis(right, i0, axis=2)
+    v1 = jnp.take_along_axis(right, i1, axis=2)
+    return v0 * (1.0 - frac) + v1 * frac
+
+
+def occlusion_mask(disparity: jax.Array) -> jax.Array:
+    """Left pixels visible in the right view: (N, H, W) bool.
+
+    A left pixel x lands at x - d(x) in the right view; it is hidden when a pixel further right lands at or
+    left of it (a nearer surface covers it), i.e. when x - d(x) >= min over x' > x of x' - d(x'), and it
+    is out of view when x - d(x) < 0.
+    """
+    w = disparity.shape[-1]
+    xr = jnp.arange(w, dtype=jnp.float32) - disparity.astype(jnp.float32)
+    right_min = jax.lax.cummin(xr, axis=xr.ndim - 1, reverse=True)
+    later_min = jnp.concatenate([right_min[..., 1:], jnp.full_like(xr[..., :1], jnp.inf)], axis=-1)
+    return (xr < later_min) & (xr >= 0.0)
+
+
+def photometric_warp_loss(disparity: jax.Array, left: jax.Array, right: jax.Array, **error_kwargs) -> jax.Array:
+    """Self-supervised loss: `photometric_error(left, warp(right, d))` over pixels visible in both views.
+
+    disparity: (N, H, W) px; left, right: (N, H, W, C) 0..255.  The visibility mask is computed from the
+    prediction without gradient.  Returns a scalar in [0, 1].
+    """
+    mask = jax.lax.stop_gradient(occlusion_mask(disparity))
+    err = photometric_error(left, warp_right_to_left(right, disparity), **error_kwargs)
+    return masked_mean(err, mask)
+
+
+def image_fusion_loss(fused: jax.Array, target: jax.Array, **error_kwargs) -> jax.Array:
+    """The image-fusion photometric loss to the clean RGB: mean of `photometric_error` (0.85 L1 + 0.15 DSSIM).
+
+    fused, target: (N, H, W, 3) 0..255.  Returns a scalar in [0, 1].
+    """
+    return jnp.mean(photometric_error(fused, target, **error_kwargs))

@@ -1,0 +1,167 @@
+"""What each config trains: its variables and its loss, as `Task(init_variables, loss_fn)`.
+
+`loss_fn(params, model_state, batch, key) -> (loss, metrics)` is pure.  `batch` holds device arrays:
+`rgb_left`, `rgb_right` (B, H, W, 3) and `nir_left`, `nir_right` (B, H, W, 1) uint8 0..255, `disparity`
+(B, H, W) float32 px (NaN unknown), `valid` (B, H, W) bool, `fx` (B,) px, `baseline_m` (B,) metres, `lidar`
+(B,) bool (the sample's ground truth is sparse LiDAR: LiDAR loss instead of the dense sequence loss).
+Batch norms run on their running statistics (frozen BN, the recipe), so `model_state` is read, never written.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+
+from rgbnir_jax.training import losses
+
+__all__ = ["Task", "make_task", "TASKS"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Task:
+    init_variables: Callable[[], Any]  # () -> {'params': ..., 'batch_stats': ...}
+    loss_fn: Callable  # (params, model_state, batch, key) -> (loss, metrics)
+
+
+def _dtype(name: str):
+    from rgbnir_jax.validation import parse_compute_dtype
+
+    return parse_compute_dtype(name)
+
+
+def _supervised(preds, batch, cfg, *, left=None, right=None):
+    """Dense sequence loss (+ LiDAR loss on `lidar` samples, + photometric warp auxiliary) of (n, B, H, W)."""
+    lidar = batch["lidar"][:, None, None]
+    valid = batch["valid"]
+    dense = losses.sequence_loss(preds, batch["disparity"], valid & ~lidar, gamma=cfg.loss.gamma,
+                                 max_disparity=cfg.loss.max_disparity)
+    parts = {"sequence_loss": dense}
+    loss = dense
+    if cfg.loss.lidar_weight > 0:
+        lid = losses.lidar_sequence_loss(preds, batch["disparity"], valid & lidar, batch["fx"], batch["baseline_m"],
+                                         gamma=cfg.loss.gamma, radius=cfg.loss.lidar_radius,
+                                         max_points=cfg.loss.lidar_max_points)
+        parts["lidar_loss"] = lid
+        loss = loss + cfg.loss.lidar_weight * lid
+    if cfg.loss.photometric_weight > 0:
+        photo = losses.photometric_warp_loss(preds[-1], left, right)
+        parts["photometric_loss"] = photo
+        loss = loss + cfg.loss.photometric_weight * photo
+    metrics = losses.disparity_metrics(preds[-1], batch["disparity"], valid, max_disparity=cfg.loss.max_disparity)
+    return loss, {**parts, **metrics}
+
+
+def raft_stereo_task(cfg) -> Task:
+    """RAFT-Stereo fine-tuning on `cfg.modality` ('rgb' or 'nir', NIR repeated to 3 channels)."""
+    from rgbnir_jax.config import RAFTStereoConfig
+    from rgbnir_jax.inference import init_variables
+    from rgbnir_jax.models.raft_stereo import RAFTStereo, raft_stereo_forward
+
+    arch = RAFTStereoConfig(**cfg.model.to_dict())
+    model = RAFTStereo(arch, dtype=_dtype(cfg.compute_dtype))
+
+    def init():
+        if cfg.init_checkpoint:
+            from rgbnir_jax.loading import load_stereo_model
+
+            return load_stereo_model(cfg.init_checkpoint, arch).variables
+        return init_variables(arch, cfg.seed)
+
+    def loss_fn(params, model_state, batch, key):
+        del key
+        left, right = batch[f"{cfg.modality}_left"], batch[f"{cfg.modality}_right"]
+        left = jnp.broadcast_to(left, left.shape[:3] + (3,)).astype(jnp.float32)
+        right = jnp.broadcast_to(right, right.shape[:3] + (3,)).astype(jnp.float32)
+        _, flow = raft_stereo_forward(model, {"params": params, **model_state}, left, right, cfg.train_iters,
+                                      all_predictions=True)
+        return _supervised(-flow.astype(jnp.float32), batch, cfg, left=left, right=right)
+
+    return Task(init, loss_fn)
+
+
+def feature_fusion_task(cfg) -> Task:
+    """The paper's feature-fusion stereo network on RGB and NIR stereo pairs."""
+    from rgbnir_jax.feature_fusion_config import FeatureFusionConfig
+    from rgbnir_jax.models.feature_fusion import RAFTStereoFusion, feature_fusion_forward
+
+    arch = FeatureFusionConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in cfg.model.to_dict().items()})
+    model = RAFTStereoFusion(arch, dtype=_dtype(cfg.compute_dtype), fusion_stats=cfg.fusion_stats)
+
+    def init():
+        from rgbnir_jax.fusion.loading import load_feature_fusion_model
+
+        return load_feature_fusion_model(cfg.init_checkpoint or None, arch, seed=cfg.seed).variables
+
+    def loss_fn(params, model_state, batch, key):
+        del key
+        f32 = lambda k: batch[k].astype(jnp.float32)
+        _, flow = feature_fusion_forward(model, {"params": params, **model_state}, f32("rgb_left"), f32("rgb_right"),
+                                         f32("nir_left"), f32("nir_right"), cfg.train_iters, all_predictions=True)
+        return _supervised(-flow.astype(jnp.float32), batch, cfg, left=f32("rgb_left"), right=f32("rgb_right"))
+
+    return Task(init, loss_fn)
+
+
+def degrade(key: jax.Array, rgb: jax.Array, *, min_exposure: float, max_noise: float) -> jax.Array:
+    """Simulated poor lighting of (B, H, W, 3) 0..255 images: per-image exposure in [min_exposure, 1], gamma
+    in [1, 1.5], Gaussian noise of std up to `max_noise` (0..255 units), clipped.  The same draw for a pair
+    is obtained by passing the pair stacked on the channel axis."""
+    k1, k2, k3, k4 = jax.random.split(key, 4)
+    b = rgb.shape[0]
+    exposure = jax.random.uniform(k1, (b, 1, 1, 1), minval=min_exposure, maxval=1.0)
+    gamma = jax.random.uniform(k2, (b, 1, 1, 1), minval=1.0, maxval=1.5)
+    sigma = jax.random.uniform(k3, (b, 1, 1, 1), maxval=max_noise)
+    x = 255.0 * (exposure * rgb.astype(jnp.float32) / 255.0) ** gamma
+    return jnp.clip(x + sigma * jax.random.normal(k4, rgb.shape), 0.0, 255.0)
+
+
+def image_fusion_task(cfg) -> Task:
+    """HSVNet: photometric loss of the fused image to the clean RGB, plus the disparity loss of a frozen
+    RAFT-Stereo run on the fused pair.  Parameters live under `fusion/...` and `stereo/...`."""
+    from rgbnir_jax.config import RAFTStereoConfig
+    from rgbnir_jax.fusion.image_fusion import HSVNet, image_fusion_forward
+    from rgbnir_jax.inference import init_variables
+    from rgbnir_jax.models.raft_stereo import RAFTStereo, raft_stereo_forward
+
+    fusion = HSVNet(_dtype(cfg.compute_dtype), cfg.fusion_stats)
+    arch = RAFTStereoConfig(**cfg.model.to_dict())
+    stereo = RAFTStereo(arch, dtype=_dtype(cfg.compute_dtype))
+
+    def init():
+        from rgbnir_jax.fusion.loading import load_image_fusion_model
+        from rgbnir_jax.loading import load_stereo_model
+
+        f = load_image_fusion_model(cfg.init_checkpoint or None, seed=cfg.seed).variables
+        s = (load_stereo_model(cfg.stereo_checkpoint, arch).variables if cfg.stereo_checkpoint
+             else init_variables(arch, cfg.seed + 1))
+        return {c: {"fusion": f.get(c, {}), "stereo": s.get(c, {})} for c in set(f) | set(s)}
+
+    def loss_fn(params, model_state, batch, key):
+        fv = {"params": params["fusion"], **{c: v["fusion"] for c, v in model_state.items()}}
+        sv = {"params": params["stereo"], **{c: v["stereo"] for c, v in model_state.items()}}
+        clean = jnp.concatenate([batch["rgb_left"], batch["rgb_right"]], 0).astype(jnp.float32)
+        nir = jnp.concatenate([batch["nir_left"], batch["nir_right"]], 0).astype(jnp.float32)
+        b = batch["rgb_left"].shape[0]
+        pair = jnp.concatenate([clean[:b], clean[b:]], -1)  # one degradation per stereo pair
+        dark = degrade(key, pair, min_exposure=cfg.degrade.min_exposure, max_noise=cfg.degrade.max_noise)
+        dark = jnp.concatenate([dark[..., :3], dark[..., 3:]], 0)
+        fused = image_fusion_forward(fusion, fv, dark, nir)
+        photo = losses.image_fusion_loss(fused, clean)
+        _, flow = raft_stereo_forward(stereo, sv, fused[:b], fused[b:], cfg.train_iters, all_predictions=True)
+        disp_loss, metrics = _supervised(-flow.astype(jnp.float32), batch, cfg)
+        loss = cfg.loss.image_weight * photo + cfg.loss.disparity_weight * disp_loss
+        return loss, {**metrics, "image_loss": photo, "disparity_loss": disp_loss}
+
+    return Task(init, loss_fn)
+
+
+TASKS = {"raft_stereo": raft_stereo_task, "feature_fusion": feature_fusion_task, "image_fusion": image_fusion_task}
+
+
+def make_task(cfg) -> Task:
+    if cfg.task not in TASKS:
+        raise ValueError(f"config.task must be one of {sorted(TASKS)}, got {cfg.task!r}")
+    return TASKS[cfg.task](cfg)

@@ -1,0 +1,91 @@
+"""The training losses and SSIM on cases with known answers."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rgbnir_jax.training import losses
+from rgbnir_jax.training.ssim import ssim
+from rgbnir_jax.training.state import one_cycle_schedule, trainable_labels
+
+
+def test_sequence_weights_follow_the_reference_gamma():
+    w = np.asarray(losses.sequence_weights(16, gamma=0.9))
+    np.testing.assert_allclose(w, 0.9 ** np.arange(15, -1, -1), rtol=1e-6)
+    w22 = np.asarray(losses.sequence_weights(22))
+    np.testing.assert_allclose(w22[0], 0.9 ** 15, rtol=1e-5)  # the oldest always weighs gamma**15
+    assert w22[-1] == 1.0
+
+
+def test_sequence_loss_masks_invalid_and_large_disparities():
+    target = jnp.array([[[1.0, 2.0, 800.0, jnp.nan]]])
+    valid = jnp.array([[[True, True, True, True]]])
+    preds = jnp.stack([target + 1.0, target + 3.0])
+    preds = jnp.nan_to_num(preds)
+    loss = losses.sequence_loss(preds, target, valid, gamma=0.9)
+    g = 0.9 ** 15
+    np.testing.assert_allclose(float(loss), g * 1.0 + 3.0, rtol=1e-6)
+    m = losses.disparity_metrics(target[0:1] + jnp.array([0.5, 4.0, 0, 0]), target, valid)
+    np.testing.assert_allclose([m["epe"], m["px1"], m["px3"], m["px5"]], [2.25, 0.5, 0.5, 1.0], rtol=1e-6)
+
+
+def test_lidar_loss_is_l1_of_depth_over_the_box():
+    h, w, r = 20, 24, 2
+    disp = jnp.full((1, h, w), 4.0)
+    target = jnp.full((1, h, w), jnp.nan).at[0, 10, 12].set(5.0)
+    valid = jnp.isfinite(target)
+    fx, b = jnp.array([100.0]), jnp.array([0.1])
+    loss = losses.lidar_loss(disp, target, valid, fx, b, radius=r, max_points=8)
+    np.testing.assert_allclose(float(loss), abs(10 / 4 - 10 / 5), rtol=1e-6)
+    # a point in the corner counts only the in-image part of its box; a wrong pixel inside it raises the loss
+    target2 = target.at[0, 0, 0].set(4.0)
+    disp2 = disp.at[0, 1, 1].set(2.0)
+    loss2 = losses.lidar_loss(disp2, target2, jnp.isfinite(target2), fx, b, radius=r, max_points=8)
+    expected = (25 * 0.5 + (8 * 0 + abs(5 - 2.5))) / (25 + 9)
+    np.testing.assert_allclose(float(loss2), expected, rtol=1e-5)
+
+
+def test_warp_and_occlusion():
+    rng = np.random.default_rng(0)
+    right = jnp.asarray(rng.uniform(0, 255, (1, 4, 16, 3)), jnp.float32)
+    disp = jnp.full((1, 4, 16), 3.0)
+    warped = losses.warp_right_to_left(right, disp)
+    np.testing.assert_allclose(warped[:, :, 3:], right[:, :, :13], rtol=1e-6)
+    mask = losses.occlusion_mask(disp)
+    assert not mask[0, 0, :3].any() and mask[0, 0, 3:].all()
+    # a near object at x = 8..9 (disparity 6) hides background pixels x = 5..7 (they land at x_r = 2..4)
+    d = disp.at[:, :, 8:10].set(6.0)
+    mask = np.asarray(losses.occlusion_mask(d))[0, 0]
+    assert mask[8:10].all() and not mask[5:8].any() and mask[3:5].all() and mask[10:].all()
+    assert float(losses.photometric_warp_loss(disp, warped, right)) < 1e-6
+
+
+def test_ssim_and_image_loss():
+    rng = np.random.default_rng(1)
+    x = jnp.asarray(rng.uniform(0, 255, (2, 16, 16, 3)), jnp.float32)
+    np.testing.assert_allclose(ssim(x, x, data_range=255.0), 1.0, atol=1e-5)
+    assert float(jnp.mean(ssim(x, 255.0 - x, data_range=255.0))) < 0.0
+    assert float(losses.image_fusion_loss(x, x)) < 1e-6
+    np.testing.assert_allclose(float(losses.image_fusion_loss(jnp.zeros_like(x), jnp.full_like(x, 255.0))),
+                               0.85 + 0.15 * float(jnp.mean((1 - ssim(jnp.zeros_like(x), jnp.ones_like(x))) / 2)),
+                               rtol=1e-5)
+
+
+def test_losses_have_finite_gradients():
+    disp = jnp.full((1, 8, 16), 2.0)
+    img = jnp.asarray(np.random.default_rng(2).uniform(0, 255, (1, 8, 16, 3)), jnp.float32)
+    g = jax.grad(lambda d: losses.photometric_warp_loss(d, img, img))(disp)
+    assert np.isfinite(np.asarray(g)).all() and np.abs(np.asarray(g)).sum() > 0
+
+
+def test_one_cycle_and_labels():
+    s = one_cycle_schedule(peak_value=2e-4, total_steps=1000)
+    np.testing.assert_allclose([s(0), s(10), s(1000)], [2e-4 / 25, 2e-4, 2e-4 / 25e4], rtol=1e-5)
+    params = {"fnet": {"conv1": {"kernel": 1}}, "fusion": {"conv": {"kernel": 1}}}
+    labels = trainable_labels(params, frozen=[r"^fnet/"])
+    assert labels == {"fnet": {"conv1": {"kernel": "frozen"}}, "fusion": {"conv": {"kernel": "trainable"}}}
+    with pytest.raises(ValueError, match="matches no parameter"):
+        trainable_labels(params, frozen=[r"^fnett/"])
+    with pytest.raises(ValueError, match="nothing to train"):
+        trainable_labels(params, frozen=[r"."])
