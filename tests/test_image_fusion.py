@@ -74,10 +74,10 @@ def test_batch_coupling_and_the_per_sample_mode(state, model, inputs):
 
 def test_any_size_and_the_crops(state, model, inputs):
     rgb, nir = inputs[0][:1, 5:45, 3:53], inputs[1][:1, 5:45, 3:53]
-    centred = np.asarray(model.fuse(rgb, nir))
+    shifted = np.asarray(model.fuse(rgb, nir))  # the release's crop, the default
+    centred = np.asarray(load_image_fusion_model(state, release_crop=False).fuse(rgb, nir))
     assert centred.shape == (1, 40, 50, 3)
     assert centred.min() >= 0 and centred.max() <= 255
-    shifted = np.asarray(load_image_fusion_model(state, release_crop=True).fuse(rgb, nir))
     assert shifted.shape == centred.shape
     assert np.abs(shifted - centred).max() > 1.0  # the release's top-left crop moves the image
 

@@ -15,6 +15,8 @@ Released names: `raftstereo-middlebury.pth` (preferred among `raftstereo-*`), `m
 
 from __future__ import annotations
 
+import functools
+
 import pathlib
 from typing import Any, Callable
 
@@ -71,8 +73,9 @@ def _loaders() -> dict[str, Callable]:
     from rgbnir_jax import load_stereo_model
     from rgbnir_jax.fusion import load_feature_fusion_model, load_image_fusion_model
 
-    return {"raft": load_stereo_model, "image_fusion": load_image_fusion_model,
-            "feature_fusion": load_feature_fusion_model}
+    # The centred crop keeps fused images aligned with the ground truth at sizes that need padding.
+    fuse_aligned = functools.partial(load_image_fusion_model, release_crop=False)
+    return {"raft": load_stereo_model, "image_fusion": fuse_aligned, "feature_fusion": load_feature_fusion_model}
 
 
 def load_models(paths: dict[str, pathlib.Path], needed: set[str]) -> tuple[dict[str, Any], dict[str, str]]:

@@ -124,12 +124,13 @@ class ImageFusionModel:
     """HSVNet with its variables (`rgbnir_jax.load_image_fusion_model`).
 
     `fusion_stats` as in `FeatureFusionModel` (here a batch is N independent images); `border` the guided
-    filter's border handling ('release' | 'normalized'); `release_crop` reproduces the release's top-left
-    crop of padded results (it shifts the image when H or W is not a multiple of 32).
+    filter's border handling ('release' | 'normalized'); `release_crop` (default True, for parity) reproduces
+    the release's top-left crop of padded results, which shifts the image when H or W is not a multiple of
+    32; `release_crop=False` keeps the fused image aligned with its inputs.
     """
 
     def __init__(self, variables: Any, compute_dtype: Any = "float32", *, fusion_stats: str = "batch",
-                 border: str = "release", release_crop: bool = False):
+                 border: str = "release", release_crop: bool = True):
         if border not in BORDERS:
             raise ValueError(f"border must be one of {BORDERS}, got {border!r}")
         self.variables = variables

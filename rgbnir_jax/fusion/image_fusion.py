@@ -107,15 +107,16 @@ def hsv_blend(rgb, nir, weights):
 
 
 def image_fusion_forward(model: HSVNet, variables, rgb, nir, *, border: str = "release",
-                         release_crop: bool = False):
+                         release_crop: bool = True):
     """The whole fusion as one program: pad, weights, HSV blend, NIR-guided filter, crop.
 
     Args:
       model, variables: the network and `{'params', 'batch_stats'}`.
       rgb: (N, H, W, 3), nir: (N, H, W, 1), float32 0..255, any size.
       border: the guided filter's border handling, "release" (parity) or "normalized".
-      release_crop: crop the top-left H x W of the padded result like the release (which shifts the image
-        when padding was needed) instead of the centred crop that undoes the padding.
+      release_crop: crop the top-left H x W of the padded result like the release (the default, for
+        parity; it shifts the image by the top/left padding when H or W is not a multiple of 32); False
+        takes the centred crop that undoes the padding and keeps the result aligned with the inputs.
     Returns:
       (N, H, W, 3) float32 in 0..255.
     """
@@ -130,7 +131,7 @@ def image_fusion_forward(model: HSVNet, variables, rgb, nir, *, border: str = "r
 
 
 def make_image_fusion_fn(*, compute_dtype: Any = "float32", fusion_stats: str = "batch",
-                         border: str = "release", release_crop: bool = False):
+                         border: str = "release", release_crop: bool = True):
     """A jitted pure `fn(variables, rgb, nir) -> fused` for callers who hold their own parameters.
 
     rgb (N, H, W, 3) and nir (N, H, W, 1) float32/uint8 in 0..255 (not validated inside `jit`: use

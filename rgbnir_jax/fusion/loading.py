@@ -172,7 +172,7 @@ def load_feature_fusion_model(source: Source = None, config: FeatureFusionConfig
 
 def load_image_fusion_model(source: Source = None, compute_dtype: Any = "float32", *, seed: int = 0,
                             fusion_stats: str = "batch", border: str = "release",
-                            release_crop: bool = False) -> ImageFusionModel:
+                            release_crop: bool = True) -> ImageFusionModel:
     """HSVNet ready for `fuse(rgb, nir)` -> (N, H, W, 3) float32 in 0..255.
 
     Args:
