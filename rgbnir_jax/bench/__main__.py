@@ -1,4 +1,4 @@
-"""`python -m rgbnir_jax.bench [--quick] [--only SUBSTRING] [--json PATH]`: every benchmark, one table.
+"""`python -m rgbnir_jax.bench [--quick] [--only SUBSTRING] [--areas A,B] [--json PATH]`: benchmarks, one table.
 
 Compile time is reported apart from the steady-state latency (the median of several runs after a warm-up);
 peak memory is the device's peak where it reports one, else the process's peak resident set (which only
@@ -18,7 +18,7 @@ import jax
 
 from rgbnir_jax.bench.common import run_case
 
-AREAS = ("raft_stereo", "fusion", "data")
+AREAS = ("raft_stereo", "fusion", "data")  # run by default; also: conv_kernels (convolution algorithms)
 
 
 def _fmt(value, spec):
@@ -30,6 +30,8 @@ def main(argv=None) -> int:
     parser.add_argument("--quick", action="store_true", help="tiny sizes: check that every case runs")
     parser.add_argument("--only", default="", help="run the cases whose name contains this")
     parser.add_argument("--json", help="also write the rows to this JSON file")
+    parser.add_argument("--areas", default=",".join(AREAS),
+                        help=f"comma-separated benchmark modules (default {','.join(AREAS)}; also conv_kernels)")
     args = parser.parse_args(argv)
 
     device = jax.devices()[0]
@@ -38,7 +40,7 @@ def main(argv=None) -> int:
     rows = []
     header = f"{'case':<48} {'compile s':>9} {'median s':>9} {'min s':>8} {'GFLOP/s':>8} {'peak MiB':>9} {'vs ref':>7}"
     print(header)
-    for area in AREAS:
+    for area in args.areas.split(","):
         try:
             module = importlib.import_module(f"rgbnir_jax.bench.{area}")
         except ImportError as err:

@@ -12,6 +12,8 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from rgbnir_jax.models.winograd import winograd_conv3x3
+
 Dtype = Any
 
 
@@ -19,13 +21,16 @@ def conv_nhwc(x: jax.Array, kernel: jax.Array, bias: jax.Array | None, *, stride
               padding: int = 0) -> jax.Array:
     """2-D convolution of (N, H, W, C) by an HWIO kernel with symmetric zero padding, in `x.dtype`.
 
-    In bfloat16 a stride-1 convolution over many channels runs as one matrix product per kernel tap,
-    accumulated in float32: XLA's CPU backend multiplies bfloat16 matrices several times faster than it
-    convolves them, and the sum of shifted products is the same convolution.
+    In bfloat16, XLA's CPU backend multiplies matrices several times faster than it convolves, so wide
+    stride-1 convolutions run as matrix products accumulated in float32: 3x3 ones by Winograd F(2x2, 3x3)
+    (`rgbnir_jax.models.winograd`, 2.25x fewer multiplies), other sizes as one product per kernel tap.
+    Float32 keeps XLA's convolution, which was as fast or faster here (rgbnir_jax/bench/conv_kernels.py).
     """
-    kernel = kernel.astype(x.dtype)
     kh, kw, cin, _ = kernel.shape
-    if x.dtype == jnp.bfloat16 and stride == 1 and cin >= 32 and kh * kw > 1:
+    if x.dtype == jnp.bfloat16 and stride == 1 and kh == kw == 3 and padding == 1 and cin >= 64:
+        return winograd_conv3x3(x, kernel, bias, tile=2, band=4)
+    kernel = kernel.astype(x.dtype)
+    if x.dtype == jnp.bfloat16 and stride == 1 and cin >= 128 and kh * kw > 1:
         n, h, w, _ = x.shape
         xp = jnp.pad(x, ((0, 0), (padding, padding), (padding, padding), (0, 0)))
         ho, wo = h + 2 * padding - kh + 1, w + 2 * padding - kw + 1
