@@ -15,15 +15,16 @@ def get_config():
     c.model.n_downsample = 3
     c.model.n_gru_layers = 1
     c.model.corr_levels = 2
+    c.model.corr_radius = 4
     c.model.shared_backbone = True
     c.train_iters = 4
     c.num_steps = 300
     c.batch_size = 4
     c.seed = 0
-    c.log_every = 10
+    c.log_every = 10  # each logged row: the mean over those 10 steps
     c.checkpoint_every = 100
     c.keep_checkpoints = 2
-    c.optim.learning_rate = 1e-3
+    c.optim.learning_rate = 3e-4  # 1e-3 stalls after a few steps (clipped, noisy updates)
     c.data.train = procedural_source(num_scenes=64, height=48, width=80, seed=0, render=True)
     c.data.crop = (32, 64)
     c.data.augment = False

@@ -20,6 +20,22 @@ from rgbnir_jax.training.loop import train
 SUBPROCESS_TIMEOUT = 300
 
 
+@pytest.fixture(scope="module", autouse=True)
+def compilation_cache(tmp_path_factory):
+    """A persistent compilation cache for this module, so that the in-process runs of one config (the
+    reference and the two halves of the resumed run) compile their step once."""
+    from jax._src import compilation_cache as cc
+
+    old = (jax.config.jax_compilation_cache_dir, jax.config.jax_persistent_cache_min_compile_time_secs)
+    jax.config.update("jax_compilation_cache_dir", str(tmp_path_factory.mktemp("jax_cache")))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    cc.reset_cache()  # an earlier module may have initialised the cache without a directory
+    yield
+    jax.config.update("jax_compilation_cache_dir", old[0])
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", old[1])
+    cc.reset_cache()
+
+
 @pytest.fixture(scope="module")
 def subprocess_runs(tmp_path_factory):
     """Start the 2-virtual-device run and the 2-process run of the tiny test config (4 and 2 steps)."""
@@ -54,16 +70,14 @@ def _one_step_config(name):
     return c
 
 
-@pytest.mark.parametrize("name", ["tiny", "raft_stereo", "feature_fusion", "image_fusion"])
-def test_one_step_of_every_config(name, tmp_path, subprocess_runs):
-    del subprocess_runs  # requested here only so that the subprocess runs start first and compile meanwhile
-    c = _one_step_config(name)
-    history = train(c, tmp_path)
-    assert len(history) == 1 and np.isfinite(history[0]["loss"]) and history[0]["finite"] == 1.0
+def _check_one_run(c, workdir, history, step):
+    """The run logged finite metrics; at checkpoint `step` frozen parameters equal their initial values
+    bit for bit and most trainable ones changed; the workdir holds the run's records."""
+    assert history and all(np.isfinite(r["loss"]) and r["finite"] == 1.0 for r in history)
     from rgbnir_jax.training.tasks import make_task
 
     before = flat_params(jax.device_get(make_task(c).init_variables()["params"]))
-    after = flat_params(restored_params(tmp_path, 1))
+    after = flat_params(restored_params(workdir, step))
     assert before.keys() == after.keys()
     frozen = [p for p in before if any(re.search(f, p) for f in c.frozen)]
     assert bool(frozen) == bool(c.frozen)
@@ -71,21 +85,39 @@ def test_one_step_of_every_config(name, tmp_path, subprocess_runs):
         np.testing.assert_array_equal(after[p], before[p], err_msg=p)
     changed = [p for p in before if p not in frozen and not np.array_equal(after[p], before[p])]
     assert len(changed) > 0.5 * (len(before) - len(frozen)), f"only {len(changed)} trainable tensors changed"
-    rows = [json.loads(l) for l in (tmp_path / "metrics.jsonl").read_text().splitlines()]
+    rows = [json.loads(l) for l in (workdir / "metrics.jsonl").read_text().splitlines()]
     assert rows[0]["step"] == 1 and "loss" in rows[0]
-    assert (tmp_path / "loss_curve.png").exists() and (tmp_path / "config.json").exists()
-    assert list((tmp_path / "tb").iterdir()) and (tmp_path / "git.txt").read_text().strip()
+    assert (workdir / "loss_curve.png").exists() and (workdir / "config.json").exists()
+    assert list((workdir / "tb").iterdir()) and (workdir / "git.txt").read_text().strip()
+
+
+@pytest.mark.parametrize("name", ["raft_stereo", "feature_fusion", "image_fusion"])
+def test_one_step_of_every_config(name, tmp_path, subprocess_runs):
+    del subprocess_runs  # requested here only so that the subprocess runs start first and compile meanwhile
+    c = _one_step_config(name)
+    history = train(c, tmp_path)
+    assert len(history) == 1
+    _check_one_run(c, tmp_path, history, 1)
+
+
+def test_tiny_config_steps(uninterrupted):
+    """configs/tiny.py (shrunk): its reference run below; checkpoint 2 against the initial parameters."""
+    losses, workdir, history = uninterrupted
+    _check_one_run(tiny_config(), workdir, history, 2)
 
 
 @pytest.fixture(scope="module")
 def uninterrupted(tmp_path_factory):
-    """The 1-device reference: the tiny test run's 4 logged losses, in this process."""
-    losses = [r["loss"] for r in train(tiny_config(), tmp_path_factory.mktemp("full"))]
+    """The 1-device reference in this process: the tiny test run's 4 losses, its workdir and history."""
+    workdir = tmp_path_factory.mktemp("full")
+    history = train(tiny_config(), workdir)
+    losses = [r["loss"] for r in history]
     assert len(losses) == 4 and len(set(np.round(losses, 6))) > 1
-    return losses
+    return losses, workdir, history
 
 
 def test_exact_resume(uninterrupted, tmp_path):
+    uninterrupted = uninterrupted[0]
     first = train(tiny_config(stop_after_steps=3), tmp_path)  # "killed" after step 3; last checkpoint: 2
     assert [r["step"] for r in first] == [1, 2, 3]
     second = train(tiny_config(), tmp_path)  # the same command again resumes from step 2
@@ -111,6 +143,7 @@ def test_bad_key_or_path_fails_before_compiling(tmp_path):
 
 
 def test_two_virtual_devices_match_one(uninterrupted, subprocess_runs):
+    uninterrupted = uninterrupted[0]
     workdir, procs = subprocess_runs["virtual"]
     (out,) = finish(procs, SUBPROCESS_TIMEOUT)
     assert procs[0].returncode == 0, out[-3000:]
@@ -119,6 +152,7 @@ def test_two_virtual_devices_match_one(uninterrupted, subprocess_runs):
 
 
 def test_two_processes_in_lock_step(uninterrupted, subprocess_runs):
+    uninterrupted = uninterrupted[0]
     workdir, procs = subprocess_runs["distributed"]
     outs = finish(procs, SUBPROCESS_TIMEOUT)
     for p, out in zip(procs, outs):

@@ -40,7 +40,7 @@ def base_config() -> ml_collections.ConfigDict:
     c.batch_size = 8                  # global batch (all devices, all processes)
     c.accum_steps = 1                 # gradient accumulation: micro-batches per update
     c.seed = 0
-    c.log_every = 100
+    c.log_every = 100                 # logged metrics: means over the steps since the previous log
     c.checkpoint_every = 10_000
     c.keep_checkpoints = 3
     c.stop_after_steps = 0            # > 0: stop (without saving) after that many steps, to test resumes

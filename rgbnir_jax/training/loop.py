@@ -8,6 +8,7 @@ import pathlib
 import time
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from rgbnir_jax.training import sharding
@@ -91,6 +92,7 @@ def train(config, workdir: str | pathlib.Path) -> list[dict]:
                               state_sharding=rep, batch_sharding=split, accum_steps=config.accum_steps)
     rows = sharding.local_slice(config.batch_size)
     history, stop = [], config.num_steps
+    window, n_window = None, 0
     if config.stop_after_steps:
         stop = min(stop, start + config.stop_after_steps)
     t0 = time.perf_counter()
@@ -101,8 +103,14 @@ def train(config, workdir: str | pathlib.Path) -> list[dict]:
             state, metrics = step_fn(state, batch)
             done = step + 1
             logger.advance()
+            # the logged metrics are the means over the steps since the last log (on device, no sync)
+            window = metrics if window is None else jax.tree_util.tree_map(jnp.add, window, metrics)
+            n_window += 1
             if done % config.log_every == 0 or done == config.num_steps:
-                metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
+                last_lr = float(jax.device_get(metrics["lr"]))
+                metrics = {k: float(v) / n_window for k, v in jax.device_get(window).items()}
+                metrics["lr"] = last_lr  # the rate of the logged step itself
+                window, n_window = None, 0
                 _check_finite(state, metrics, ckpt)
                 logger.log(done, metrics)
                 history.append({"step": done, **metrics})

@@ -1,0 +1,110 @@
+"""Shared pieces of the training tests: configs shrunk to CPU-test size, the same settings as `--config.`
+flags for subprocess runs, and readers of what a run leaves in its workdir."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+
+# The smallest network every config accepts: 16 channels, one GRU level, a 2-level correlation pyramid of
+# radius 2, features at 1/8 (4x4 on a 32x32 crop).
+SMALL_MODEL = dict(hidden_dims=(16, 16, 16), n_downsample=3, n_gru_layers=1, corr_levels=2, corr_radius=2)
+
+# The run every tiny-config test shares (in process and as flags): 4 steps of batch 2 on 32x32 crops of 8
+# unrendered procedural scenes, shuffled, one refinement iteration, logging every step.
+TINY_RUN = {
+    "model.hidden_dims": (16, 16, 16), "model.n_downsample": 3, "model.n_gru_layers": 1, "model.corr_levels": 2,
+    "model.corr_radius": 2, "model.shared_backbone": True,
+    "data.train.num_scenes": 8, "data.train.height": 40, "data.train.width": 48, "data.train.render": False,
+    "data.crop": (32, 32), "data.augment": False, "data.shuffle": True,
+    "batch_size": 2, "train_iters": 1, "num_steps": 4, "log_every": 1, "checkpoint_every": 2, "progress": False,
+}
+
+
+def load_config(name: str):
+    spec = importlib.util.spec_from_file_location(f"config_{name}", REPO / "configs" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.get_config()
+
+
+def set_dotted(c, settings: dict):
+    for key, value in settings.items():
+        *parents, leaf = key.split(".")
+        node = c
+        for p in parents:
+            node = node[p]
+        node[leaf] = value
+    return c
+
+
+def tiny_config(**overrides):
+    """configs/tiny.py with `TINY_RUN` applied (what the `tiny_flags()` subprocess runs), then `overrides`."""
+    return set_dotted(load_config("tiny"), {**TINY_RUN, **overrides})
+
+
+def _flag(value) -> str:
+    if isinstance(value, tuple):
+        return "(" + ",".join(str(v) for v in value) + ")"
+    return str(value)
+
+
+def tiny_flags(**overrides) -> list[str]:
+    return [f"--config.{k}={_flag(v)}" for k, v in {**TINY_RUN, **overrides}.items()]
+
+
+def launch_train(args: list[str], env_extra: dict) -> subprocess.Popen:
+    """`python train.py --config configs/tiny.py ARGS` on the CPU, output captured."""
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    env.update(JAX_PLATFORMS="cpu", PYTHONPATH=str(REPO), **env_extra)
+    return subprocess.Popen([sys.executable, str(REPO / "train.py"), "--config", str(REPO / "configs/tiny.py"),
+                             *args], env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+
+
+def finish(procs: list[subprocess.Popen], timeout: float) -> list[str]:
+    """Wait for every process (killing all of them if one hangs); their outputs."""
+    outs = []
+    try:
+        for p in procs:
+            outs.append(p.communicate(timeout=timeout)[0])
+    except subprocess.TimeoutExpired:
+        for q in procs:
+            q.kill()
+        raise
+    return outs
+
+
+def logged_losses(workdir) -> list[float]:
+    return [json.loads(l)["loss"] for l in (pathlib.Path(workdir) / "metrics.jsonl").read_text().splitlines()]
+
+
+def flat_params(tree) -> dict[str, np.ndarray]:
+    import flax
+
+    return {"/".join(k): np.asarray(v) for k, v in flax.traverse_util.flatten_dict(tree).items()}
+
+
+def restored_params(workdir, step: int):
+    import orbax.checkpoint as ocp
+
+    mngr = ocp.CheckpointManager(pathlib.Path(workdir).absolute() / "checkpoints", item_names=("state", "data"))
+    out = mngr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore()))
+    mngr.close()
+    return out["state"]["params"]
+
+
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
