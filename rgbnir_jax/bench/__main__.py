@@ -18,7 +18,7 @@ import jax
 
 from rgbnir_jax.bench.common import run_case
 
-AREAS = ("raft_stereo", "fusion", "data")  # run by default; also: conv_kernels (convolution algorithms)
+AREAS = ("raft_stereo", "fusion", "data", "training")  # run by default; also: conv_kernels (convolution algorithms)
 
 
 def _fmt(value, spec):

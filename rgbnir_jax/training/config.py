@@ -91,10 +91,11 @@ def validate(cfg) -> None:
         raise ValueError(f"config.fusion_stats must be 'batch' or 'sample', got {cfg.fusion_stats!r}")
     if cfg.batch_size % cfg.accum_steps:
         raise ValueError(f"config.batch_size {cfg.batch_size} is not a multiple of accum_steps {cfg.accum_steps}")
-    _check_model(cfg)
+    factor = _check_model(cfg).downsample_factor
     crop = tuple(cfg.data.crop)
-    if len(crop) != 2 or any(int(s) % 32 for s in crop):
-        raise ValueError(f"config.data.crop must be (height, width), multiples of 32, got {crop}")
+    if len(crop) != 2 or any(int(s) % factor for s in crop):
+        raise ValueError(f"config.data.crop must be (height, width), multiples of 2**n_downsample = {factor}, "
+                         f"got {crop}")
     for key in ("init_checkpoint", "stereo_checkpoint"):
         if cfg[key] and not pathlib.Path(cfg[key]).exists():
             raise FileNotFoundError(f"config.{key}: {cfg[key]!r} does not exist")
@@ -103,7 +104,7 @@ def validate(cfg) -> None:
     check_paths(cfg.data)
 
 
-def _check_model(cfg) -> None:
+def _check_model(cfg):
     from rgbnir_jax.config import RAFTStereoConfig
     from rgbnir_jax.feature_fusion_config import FeatureFusionConfig
 
@@ -113,6 +114,6 @@ def _check_model(cfg) -> None:
     if unknown:
         raise KeyError(f"unknown config.model keys {unknown} for {kind.__name__} (known: {sorted(fields)})")
     try:
-        kind(**{k: tuple(v) if isinstance(v, list) else v for k, v in cfg.model.to_dict().items()})
+        return kind(**{k: tuple(v) if isinstance(v, list) else v for k, v in cfg.model.to_dict().items()})
     except (TypeError, ValueError) as e:
         raise ValueError(f"config.model: {e}") from None
