@@ -67,7 +67,12 @@ class MultiBasicEncoder(EncoderTrunk):
     @nn.compact
     def __call__(self, x: jax.Array, *, num_layers: int = 3, dual_inp: bool = False):
         trunk = self.trunk(x)
-        x = trunk[: trunk.shape[0] // 2] if dual_inp else trunk
+        levels = self.levels(trunk[: trunk.shape[0] // 2] if dual_inp else trunk, num_layers)
+        return (levels, trunk) if dual_inp else levels
+
+    def levels(self, x: jax.Array, num_layers: int):
+        """The heads per level from the trunk's (N, h, w, 128) output: 1/2**n heads on it, then layer4 and
+        its heads, then layer5 and the coarsest heads."""
         levels = [self.heads(x, "outputs08", 2, residual=True)]
         if num_layers >= 2:
             x = self.layer("layer4", 128, 128, 2)(x)
@@ -75,7 +80,7 @@ class MultiBasicEncoder(EncoderTrunk):
         if num_layers >= 3:
             x = self.layer("layer5", 128, 128, 2)(x)
             levels.append(self.heads(x, "outputs32", 0, residual=False))
-        return (levels, trunk) if dual_inp else levels
+        return levels
 
     def heads(self, x: jax.Array, name: str, dim_index: int, *, residual: bool):
         outs = []

@@ -36,14 +36,7 @@ class ContextPyramid(MultiBasicEncoder):
 
     @nn.compact
     def __call__(self, x: jax.Array, *, num_layers: int = 3):
-        levels = [self.heads(x, "outputs08", 2, residual=True)]
-        if num_layers >= 2:
-            x = self.layer("layer4", 128, 128, 2)(x)
-            levels.append(self.heads(x, "outputs16", 1, residual=True))
-        if num_layers >= 3:
-            x = self.layer("layer5", 128, 128, 2)(x)
-            levels.append(self.heads(x, "outputs32", 0, residual=False))
-        return levels
+        return self.levels(x, num_layers)
 
 
 class ConvPyramid(nn.Module):
