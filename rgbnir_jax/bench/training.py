@@ -99,24 +99,10 @@ class _Stepper:
 def _setup(h: int, w: int, iters: int | None):
     def setup():
         from rgbnir_jax.training import sharding
-        from rgbnir_jax.training.state import create_state, make_optimizer, trainable_labels
-        from rgbnir_jax.training.step import make_train_step
-        from rgbnir_jax.training.tasks import make_task
+        from rgbnir_jax.training.loop import build_training
 
-        cfg = _config(h, w, iters)
-        mesh = sharding.make_mesh()
-        rep, split = sharding.replicated(mesh), sharding.batch_sharding(mesh)
-        task = make_task(cfg)
-        variables = task.init_variables()
-        labels = trainable_labels(variables["params"], frozen=tuple(cfg.frozen), trainable=tuple(cfg.trainable))
-        optimizer, schedule = make_optimizer(
-            labels, learning_rate=cfg.optim.learning_rate, weight_decay=cfg.optim.weight_decay,
-            total_steps=cfg.num_steps + cfg.optim.extra_schedule_steps,
-            warmup_fraction=cfg.optim.warmup_fraction, clip_norm=cfg.optim.clip_norm)
-        state = sharding.put_replicated(create_state(variables, optimizer, cfg.seed), rep)
-        del variables
-        step_fn = make_train_step(loss_fn=task.loss_fn, optimizer=optimizer, schedule=schedule, labels=labels,
-                                  state_sharding=rep, batch_sharding=split, accum_steps=cfg.accum_steps)
+        setup = build_training(_config(h, w, iters))  # exactly as train.py builds it
+        step_fn, state, split = setup.step_fn, setup.state, setup.batch_sharding
         batch = sharding.global_batch(_batch(h, w), split)
         return _Stepper(step_fn, state), (batch,)
 

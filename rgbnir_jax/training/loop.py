@@ -3,9 +3,10 @@ resumes from the latest checkpoint in `workdir`, and runs to `config.num_steps`.
 
 from __future__ import annotations
 
-import json
+import dataclasses
 import pathlib
 import time
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -41,16 +42,23 @@ def _check_finite(state, metrics, ckpt: Checkpointer) -> None:
             f"was saved after it; the latest good checkpoint is step {ckpt.latest_step()}.")
 
 
-def train(config, workdir: str | pathlib.Path) -> list[dict]:
-    """Train (or resume) the run of `config` in `workdir`; returns the logged metrics of this invocation."""
-    validate(config)  # every key, value and path, before any compilation
-    workdir = pathlib.Path(workdir)
-    d = config.distributed
-    sharding.initialize(d.coordinator_address, d.num_processes, d.process_id)
-    sharding.check_batch_size(config.batch_size, config.accum_steps)
+@dataclasses.dataclass
+class TrainingSetup:
+    """What one run trains: the task, the parameters' trainable labels, the (replicated) initial state, the
+    jitted step `step_fn(state, batch) -> (state, metrics)` with the state donated, and the shardings."""
+
+    task: Any
+    labels: Any
+    state: Any
+    step_fn: Any
+    replicated: Any
+    batch_sharding: Any
+
+
+def build_training(config) -> TrainingSetup:
+    """The task, optimizer (frozen parts, one-cycle schedule, clipping), initial state and sharded step."""
     mesh = sharding.make_mesh()
     rep, split = sharding.replicated(mesh), sharding.batch_sharding(mesh)
-
     task = make_task(config)
     variables = task.init_variables()
     labels = trainable_labels(variables["params"], frozen=tuple(config.frozen), trainable=tuple(config.trainable))
@@ -59,7 +67,20 @@ def train(config, workdir: str | pathlib.Path) -> list[dict]:
         total_steps=config.num_steps + config.optim.extra_schedule_steps,
         warmup_fraction=config.optim.warmup_fraction, clip_norm=config.optim.clip_norm)
     state = sharding.put_replicated(create_state(variables, optimizer, config.seed), rep)
-    del variables
+    step_fn = make_train_step(loss_fn=task.loss_fn, optimizer=optimizer, schedule=schedule, labels=labels,
+                              state_sharding=rep, batch_sharding=split, accum_steps=config.accum_steps)
+    return TrainingSetup(task, labels, state, step_fn, rep, split)
+
+
+def train(config, workdir: str | pathlib.Path) -> list[dict]:
+    """Train (or resume) the run of `config` in `workdir`; returns the logged metrics of this invocation."""
+    validate(config)  # every key, value and path, before any compilation
+    workdir = pathlib.Path(workdir)
+    d = config.distributed
+    sharding.initialize(d.coordinator_address, d.num_processes, d.process_id)
+    sharding.check_batch_size(config.batch_size, config.accum_steps)
+    setup = build_training(config)
+    labels, state, step_fn, split = setup.labels, setup.state, setup.step_fn, setup.batch_sharding
 
     source, shuffle = build_source(config.data, num_items=(config.num_steps + 1) * config.batch_size,
                                    seed=config.seed)
@@ -88,8 +109,6 @@ def train(config, workdir: str | pathlib.Path) -> list[dict]:
     logger.message(f"{sharding.describe()}; {_count(state.params) / 1e6:.3f}M parameters "
                    f"({trainable_n / 1e6:.3f}M trainable); starting at step {start}")
 
-    step_fn = make_train_step(loss_fn=task.loss_fn, optimizer=optimizer, schedule=schedule, labels=labels,
-                              state_sharding=rep, batch_sharding=split, accum_steps=config.accum_steps)
     rows = sharding.local_slice(config.batch_size)
     history, stop = [], config.num_steps
     window, n_window = None, 0
