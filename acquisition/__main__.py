@@ -75,6 +75,7 @@ def _parser() -> argparse.ArgumentParser:
     ren.add_argument("--albedo", choices=ALBEDO_MODES, default="material",
                      help="material: one reflectance per material class (the paper); image: the SceneFlow image")
     ren.add_argument("--on-error", default="raise", choices=("raise", "skip"))
+    ren.add_argument("--max-frames", type=int, default=None, help="render only the first N SceneFlow frames")
     return parser
 
 
@@ -97,6 +98,21 @@ def _source(args):
                               args.calibration, triggers=args.frames), {})
     except ImportError as error:
         raise ImportError(str(error)) from error
+
+
+def _drop_reasons(sync, args) -> list[str]:
+    """Why frames were dropped, one line per cause that dropped any (the synchroniser's counts)."""
+    simulated = args.simulate
+    causes = [
+        (sync.incomplete_groups, "had an image missing" + (f" (--drop {args.drop:g} loses images)" if simulated
+                                                          and args.drop else "")),
+        (sync.out_of_tolerance_groups, f"had their four image timestamps spread more than --tolerance-ms "
+         f"{args.tolerance_ms:g}" + (f" (the simulated jitter, --jitter-ms {args.jitter_ms:g}, is wider)"
+                                     if simulated and args.jitter_ms > args.tolerance_ms else "")),
+        (sync.lidar_unpaired, f"had no LiDAR scan within --lidar-bound-ms {args.lidar_bound_ms:g}"),
+        (sync.overflow_frames, "were dropped because storage fell behind (bounded queue)"),
+    ]
+    return [f"{n} trigger{'s' if n != 1 else ''} {why}" for n, why in causes if n]
 
 
 def capture(args) -> int:
@@ -130,6 +146,8 @@ def capture(args) -> int:
     except OSError:
         temp.unlink(missing_ok=True)
     print(report.status_line(False), file=sys.stderr)
+    for line in _drop_reasons(report.sync, args):
+        print(f"  {line}", file=sys.stderr)
     print(f"stopped: {report.stopped}", file=sys.stderr)
     return 1 if report.stopped.startswith("error") else 0
 
@@ -155,7 +173,7 @@ def _run(args) -> int:
     if args.command == "render":
         stats = render_sceneflow(args.sceneflow, args.out, lighting=args.lighting, seed=args.seed,
                                  renders_per_frame=args.renders_per_frame, exposure=args.exposure,
-                                 albedo=args.albedo, on_error=args.on_error)
+                                 albedo=args.albedo, on_error=args.on_error, max_frames=args.max_frames)
         print(f"wrote {stats['frames']} frames to {args.out} ({stats['skipped']} skipped)")
         return 0
     if args.command == "verify":

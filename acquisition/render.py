@@ -30,7 +30,7 @@ RELEASE_RENDERS_PER_FRAME = 10  # dataloader/augmentor.py, SceneFlowConfig(augme
 
 def render_sceneflow(sceneflow: str, out: str, *, lighting: str = "random", seed: int = 0,
                      renders_per_frame: int = 1, exposure: str = "fixed", albedo: str = "material",
-                     on_error: str = "raise", progress: bool = True) -> dict:
+                     on_error: str = "raise", max_frames: int | None = None, progress: bool = True) -> dict:
     """Render all frames under `sceneflow` into `out`, `renders_per_frame` lightings each.
 
     Args:
@@ -42,6 +42,7 @@ def render_sceneflow(sceneflow: str, out: str, *, lighting: str = "random", seed
       exposure: "fixed" (drawn once per render, the paper) or "auto" (metered on the left view).
       albedo: "material" (one reflectance per material class) or "image" (the SceneFlow image).
       on_error: "raise" or "skip" unreadable frames.
+      max_frames: render only the first this many SceneFlow frames (in scene, then frame order); None: all.
 
     Returns:
       {"frames": frame folders written, "skipped": SceneFlow frames skipped}.
@@ -57,7 +58,9 @@ def render_sceneflow(sceneflow: str, out: str, *, lighting: str = "random", seed
     scenes = find_sceneflow_scenes(sceneflow)
     if not scenes:
         raise DataError(f"{sceneflow}: no SceneFlow scene folders (RGB_cleanpass/left) found")
-    jobs = [(scene, frame) for scene in scenes for frame in sceneflow_frames(scene)]
+    if max_frames is not None and (int(max_frames) != max_frames or max_frames < 1):
+        raise ValueError(f"max_frames must be a positive integer or None, got {max_frames!r}")
+    jobs = [(scene, frame) for scene in scenes for frame in sceneflow_frames(scene)][:max_frames]
     policy = ErrorPolicy(on_error)
     root_key = jax.random.key(seed)
     written = 0

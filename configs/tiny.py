@@ -2,7 +2,8 @@
 For tests and smoke runs.
 
     python train.py --config configs/tiny.py --workdir /tmp/tinyrun
-    python train.py --config configs/tiny.py --config.num_steps=20 --workdir /tmp/tinyrun2
+
+Any key can be set from the command line, e.g. `--config.num_steps=20`.
 """
 
 from rgbnir_jax.training.config import base_config, procedural_source

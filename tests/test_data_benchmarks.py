@@ -24,10 +24,11 @@ def _middlebury_scene(folder, *, eth3d=False):
     mask = np.full((24, 40), 255, np.uint8)
     mask[:, :4] = 128  # occluded
     cv2.imwrite(str(folder / "mask0nocc.png"), mask)
-    extra = "dyavg=0\ndymax=0\n" if eth3d else "vmin=2\nvmax=60\n"
-    (folder / "calib.txt").write_text(
-        "cam0=[1000.5 0 20.25; 0 1000.5 12; 0 0 1]\ncam1=[1000.5 0 23.75; 0 1000.5 12; 0 0 1]\n"
-        f"doffs=3.5\nbaseline=193.001\nwidth=40\nheight=24\nndisp=64\n{extra}")
+    cx1, doffs = (20.25, 0) if eth3d else (23.75, 3.5)  # ETH3D's rectified pairs share one principal point
+    (folder / "calib.txt").write_text(  # both benchmarks' files have the same keys
+        f"cam0=[1000.5 0 20.25; 0 1000.5 12; 0 0 1]\ncam1=[1000.5 0 {cx1}; 0 1000.5 12; 0 0 1]\n"
+        f"doffs={doffs}\nbaseline=193.001\nwidth=40\nheight=24\nndisp=64\nisint=0\nvmin=2\nvmax=60\n"
+        "dyavg=0.3\ndymax=0.9\n")
     return left, right
 
 
@@ -43,7 +44,19 @@ def test_middlebury_format(tmp_path, eth3d):
     assert np.isnan(item["disparity"][0, 0]) and item["disparity"][5, 5] == 7.5
     assert not item["mask_nocc"][:, :4].any() and item["mask_nocc"][:, 4:].all()
     calib = item["calibration"]
-    assert calib["fx"] == 1000.5 and calib["doffs"] == 3.5 and calib["baseline_m"] == pytest.approx(0.193001)
+    assert calib["fx"] == 1000.5 and calib["doffs"] == (0 if eth3d else 3.5)
+    assert calib["baseline_m"] == pytest.approx(0.193001) and calib["ndisp"] == 64
+
+
+def test_middlebury_and_eth3d_are_told_apart_by_path_then_doffs(tmp_path):
+    _middlebury_scene(tmp_path / "ETH3D" / "two_view_training" / "s1")  # doffs 3.5, but the path says ETH3D
+    _middlebury_scene(tmp_path / "x" / "delivery_area_1l")
+    _middlebury_scene(tmp_path / "MiddEval3" / "trainingQ" / "s2", eth3d=True)  # doffs 0, the path says Middlebury
+    names = {i["frame_id"]: i["benchmark"] for i in open_dataset(tmp_path)}
+    assert names == {"s1": "eth3d", "delivery_area_1l": "eth3d", "s2": "middlebury"}
+    assert open_dataset(tmp_path).benchmark is None  # mixed
+    forced = open_dataset(tmp_path / "MiddEval3", format="eth3d")
+    assert forced.benchmark == "eth3d" and forced[0]["benchmark"] == "eth3d"
 
 
 @pytest.mark.parametrize("layout", ["kitti2015", "kitti2012"])

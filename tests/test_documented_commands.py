@@ -1,87 +1,287 @@
-"""Every command the README, data/README.md, acquisition/README.md and the configs' docstrings document is
-accepted as written: the program exists, its flags parse, its config file loads with the overrides given.
-(What they compute is tested elsewhere; this catches a documented command that no longer parses.)"""
+"""Every command the README, data/README.md, acquisition/README.md and the configs' docstrings show in a code
+block runs as written, with short settings, in a workspace laid out as a new user's would be.
+
+- Collected: the `python train.py`, `python eval.py`, `python -m ...` and `rgbnir-stereo` lines of fenced and
+  indented code blocks (continuations joined, `cmd && cmd` split, comments cut).  Usage synopses (`[--option]`)
+  and the test command are left out; commands in running prose are not collected.
+- Short settings are appended (`SHORT`, the last value of a flag wins): one training step of a small model
+  (the demo weights' architecture, so the documented checkpoints load) in float32 (but for the feature-fusion
+  recipe's own command, which keeps its bfloat16), one frame, one iteration.
+- What a user downloads is stood in for (`DOWNLOADS`): the released `.pth` weights by the committed demo
+  weights, SceneFlow (`data/sceneflow`) by crops of the shared SceneFlow sampler, the released real data (`data/real`) by
+  the sample, a Middlebury folder by a tiny scene in that format; `DIR` and the images, videos and `/tmp`
+  folders the commands name are made in the workspace.  Commands that need the rig's hardware are listed in
+  `HARDWARE` and not run.
+- The training runs (subprocesses, two at a time, one compilation cache) start first and compile while the
+  other commands run in this process; `rgbnir_jax.training.extract` runs after them, on their workdirs.
+"""
 
 from __future__ import annotations
 
-import importlib
+import concurrent.futures
+import contextlib
+import io
+import json
 import os
+import pathlib
 import re
 import shlex
+import shutil
 import subprocess
 import sys
 
+import cv2
+import ml_collections
+import numpy as np
 import pytest
 
-from train_helpers import REPO
+from conftest import require_shared
+from train_helpers import REPO, check_one_run
 
 DOCS = [REPO / "README.md", REPO / "data" / "README.md", REPO / "acquisition" / "README.md",
         *sorted((REPO / "configs").glob("*.py"))]
-MODULES = {"acquisition": "acquisition.__main__", "rgbnir_jax.data.sample": "rgbnir_jax.data.sample",
-           "rgbnir_jax.predict": "rgbnir_jax.predict.__main__", "rgbnir_jax.bench": "rgbnir_jax.bench.__main__",
-           "rgbnir_jax.training.extract": "rgbnir_jax.training.extract",
-           "acquisition.drivers.viky": "acquisition.drivers.viky"}
+COMMAND = re.compile(r"^(python (train\.py|eval\.py|-m \S+)|rgbnir-stereo)\b")
+HARDWARE = ("--genicam-cti",)  # needs the rig's cameras and LiDAR
+
+DOWNLOADS = {  # a released file -> its stand-in in the workspace
+    "checkpoints/raftstereo-middlebury.pth": "checkpoints/demo/raft_stereo.npz",
+    "checkpoints/raftstereo-sceneflow.pth": "checkpoints/demo/raft_stereo.npz",
+    "raftstereo-sceneflow.pth": "checkpoints/demo/raft_stereo.npz",
+    "checkpoints/model_feature_fusion.pth": "checkpoints/demo/feature_fusion.npz",
+    "model_image_fusion.pth": "checkpoints/demo/image_fusion.npz",
+}
+TRAIN_SHORT = ["--config.model.hidden_dims=(32,32,32)", "--config.model.n_downsample=3",
+               "--config.model.n_gru_layers=1", "--config.model.corr_levels=2", "--config.model.corr_radius=4",
+               "--config.data.crop=(40,72)", "--config.batch_size=1", "--config.train_iters=1",
+               "--config.log_every=1", "--config.checkpoint_every=1", "--config.progress=False",
+               "--stop_after_steps=1"]
+SHORT = {  # program -> flags appended
+    "train.py": TRAIN_SHORT,
+    "eval.py": ["--max-frames", "1", "--iters", "1", "--feature-fusion-iters", "1", "--frames-per-condition", "1",
+                "--size", "48", "64", "--no-progress"],
+    "rgbnir-stereo": ["--iters", "1"],
+    "acquisition render": ["--max-frames", "1", "--renders-per-frame", "1"],
+    "acquisition capture": ["--size", "48", "64"],
+    "acquisition.drivers.viky": ["--frames", "3"],
+    "rgbnir_jax.data.sample": ["--frames", "4"],
+}
 
 
 def documented_commands() -> list[tuple[str, str]]:
-    """(file, command) for every `python ...` / `rgbnir-stereo ...` line of a markdown code block or an indented
-    docstring line (continuations joined); usage synopses (`[--option]`) and the test command are left out."""
+    """(file, command) of every code-block command line (see the module doc)."""
     found = []
     for path in DOCS:
         text = path.read_text().replace("\\\n", " ")
-        fenced = False
+        fenced, in_block, blank = False, False, True
         for raw in text.splitlines():
-            fenced ^= raw.strip().startswith("```")
-            if path.suffix == ".md" and not fenced or path.suffix == ".py" and not raw.startswith("    "):
+            if raw.strip().startswith("```"):
+                fenced = not fenced
                 continue
-            line = raw.split("  #")[0].strip()
-            if re.match(r"^(python (train\.py|eval\.py|-m \S+)|rgbnir-stereo)\b", line) and "[--" not in line \
-                    and "pytest" not in line:
-                found.append((path.name, " ".join(line.split())))
+            in_block = raw.startswith("    ") and (blank or in_block)  # an indented block starts after a blank
+            blank = not raw.strip()
+            if path.suffix == ".md" and not (fenced or in_block) or path.suffix == ".py" and not raw.startswith("    "):
+                continue
+            for part in raw.split("  #")[0].split("&&"):
+                line = " ".join(part.split())
+                if COMMAND.match(line) and "[--" not in line and "pytest" not in line:
+                    found.append((str(path.relative_to(REPO)), line))
     return found
 
 
 COMMANDS = documented_commands()
 
 
-def test_the_docs_document_commands():
-    assert len(COMMANDS) >= 15 and any("train.py" in c for _, c in COMMANDS)
-
-
-def _argparse_check(module_name: str, args: list[str]) -> None:
-    module = importlib.import_module(module_name)
-    parser = next(getattr(module, n)() for n in ("build_parser", "_parser") if hasattr(module, n)) \
-        if any(hasattr(module, n) for n in ("build_parser", "_parser")) else None
-    if parser is None:  # modules whose parser lives in main(): --help must work
-        out = subprocess.run([sys.executable, "-m", module_name.removesuffix(".__main__"), "--help"],
-                             capture_output=True, text=True, cwd=REPO)
-        assert out.returncode == 0, out.stderr
-        return
-    parser.parse_args(args)
-
-
-TRAIN = [c for _, c in COMMANDS if c.startswith("python train.py")]
-OTHERS = [(w, c) for w, c in COMMANDS if not c.startswith("python train.py")]
-
-
-@pytest.mark.parametrize("where, command", OTHERS, ids=[c[:60] for _, c in OTHERS])
-def test_documented_command_parses(where, command):
-    argv = shlex.split(command)
+def _program(argv: list[str]) -> str:
     if argv[0] == "rgbnir-stereo":
-        _argparse_check("rgbnir_jax.predict.__main__", argv[1:])
-    elif argv[1] == "-m":
-        _argparse_check(MODULES[argv[2]], argv[3:])
+        return "rgbnir-stereo"
+    if argv[1] == "-m":
+        return argv[2] + (f" {argv[3]}" if argv[2] == "acquisition" and len(argv) > 3 else "")
+    return argv[1]
+
+
+ORDER = ["rgbnir_jax.data.sample", "acquisition render", "acquisition capture", "acquisition.drivers.viky",
+         "acquisition verify", "acquisition recover", "eval.py", "rgbnir-stereo", "train.py",
+         "rgbnir_jax.training.extract"]
+
+
+def _prepared(command: str, ws: pathlib.Path) -> list[str]:
+    """argv of `command` with the stand-ins, the workspace's /tmp and the short settings."""
+    for released, stand_in in DOWNLOADS.items():
+        command = re.sub(rf"(?<![\w/.-]){re.escape(released)}\b", stand_in, command)
+    command = command.replace("--sceneflow DIR --out DIR", "--sceneflow data/sceneflow --out out/rendered")
+    command = command.replace("DIR", "out/DIR")
+    command = command.replace("/tmp/", f"{ws}/tmp/")
+    argv = shlex.split(command)
+    program = _program(argv)
+    short = list(SHORT.get(program, []))
+    if program == "train.py" and "--workdir runs/feature_fusion" not in command:
+        short.append("--config.compute_dtype=float32")  # bfloat16 steps compile 2-3x longer: one run keeps it
+    return argv + short
+
+
+ALL = sorted(((where, c) for where, c in COMMANDS if not any(h in c for h in HARDWARE)),
+             key=lambda wc: ORDER.index(_program(shlex.split(wc[1]))))
+
+
+def test_the_docs_document_commands():
+    programs = {_program(shlex.split(c)) for _, c in COMMANDS}
+    assert len(COMMANDS) >= 25 and set(ORDER) - {"acquisition recover"} <= programs, programs
+    assert any(h in c for _, c in COMMANDS for h in HARDWARE)
+
+
+def _images(ws: pathlib.Path) -> None:
+    rng = np.random.default_rng(0)
+    base = cv2.GaussianBlur(rng.integers(0, 256, (48, 72, 3)).astype(np.uint8), (3, 3), 0)
+    left, right = base[:, :64], base[:, 4:68]
+    for i in range(2):
+        for side, image in (("left", left), ("right", right)):
+            (ws / side).mkdir(exist_ok=True)
+            cv2.imwrite(str(ws / side / f"{i:03d}.png"), image)
+    for name, image in (("L", left), ("R", right), ("NL", left[..., 1]), ("NR", right[..., 1])):
+        cv2.imwrite(str(ws / f"{name}.png"), image)
+    for side, image in (("left", left), ("right", right)):
+        video = cv2.VideoWriter(str(ws / f"{side}.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 5, (64, 48))
+        for _ in range(2):
+            video.write(image)
+        video.release()
+
+
+def _sceneflow(sampler: pathlib.Path, out: pathlib.Path) -> None:
+    """The SceneFlow sampler's frames, 96 x 128 crops of them (the same files and formats, a quicker render)."""
+    from rgbnir_jax.data import read_pfm, read_png, write_pfm, write_png
+
+    rows, cols = slice(150, 246), slice(400, 528)
+    for path in sampler.rglob("*"):
+        target = out / path.relative_to(sampler)
+        if path.suffix == ".png":
+            write_png(target, read_png(path)[rows, cols])
+        elif path.suffix == ".pfm":
+            target.parent.mkdir(parents=True, exist_ok=True)
+            write_pfm(target, read_pfm(path)[rows, cols])
+        elif path.is_file():
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy(path, target)
+
+
+def _middlebury(ws: pathlib.Path) -> None:
+    from test_eval_benchmarks import _middlebury_folder
+
+    built = _middlebury_folder(ws / "tmp" / "mb")
+    target = ws / "data" / "middlebury" / "MiddEval3"
+    target.parent.mkdir(parents=True)
+    shutil.move(str(built / "MiddEval3"), target)
+
+
+def _launch(argv: list[str], ws: pathlib.Path, cache: pathlib.Path, stdin: str | None = None):
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    env.update(JAX_PLATFORMS="cpu", PYTHONPATH=str(REPO), JAX_COMPILATION_CACHE_DIR=str(cache),
+               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
+    argv = [sys.executable] + (argv[1:] if argv[0] == "python" else ["-m", "rgbnir_jax.predict", *argv[1:]])
+    return subprocess.run(argv, cwd=ws, env=env, input=stdin, capture_output=True, text=True, timeout=600)
+
+
+def _in_process(argv: list[str]) -> tuple[int, str]:
+    """Run a `python -m` / `rgbnir-stereo` / `eval.py` command's main() here; (exit code, output)."""
+    import importlib.util
+
+    program = _program(argv)
+    if program == "rgbnir-stereo":
+        module, args = "rgbnir_jax.predict.__main__", argv[1:]
+    elif program == "eval.py":
+        module, args = "rgbnir_jax.evaluation.cli", argv[2:]
     else:
-        _argparse_check("rgbnir_jax.evaluation.cli", argv[2:])
+        module, args = argv[2], argv[3:]
+        if importlib.util.find_spec(module).submodule_search_locations:  # a package: its __main__
+            module += ".__main__"
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):
+        try:
+            rc = importlib.import_module(module).main(args)
+        except SystemExit as exit_:
+            rc = exit_.code
+    return int(rc or 0), out.getvalue()
 
 
-def test_documented_training_commands_check():
-    """`train.py ... --check` for each: the config file loads, the overrides apply, keys and values validate
-    (the processes run side by side; each pays the imports once)."""
-    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
-    procs = [(c, subprocess.Popen([sys.executable, "train.py", *shlex.split(c)[2:], "--check"], cwd=REPO, env=env,
-                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)) for c in TRAIN]
-    assert len(procs) >= 5
-    for command, proc in procs:
-        out, err = proc.communicate(timeout=600)
-        assert proc.returncode == 0 and "config ok" in out, f"{command}: {err[-2000:]}"
+@pytest.fixture(scope="module")
+def workspace(tmp_path_factory):
+    """The workspace, with the sample and the rendered data made by their documented commands, and the
+    training commands started (futures)."""
+    ws = tmp_path_factory.mktemp("user")
+    for name in ("train.py", "eval.py", "configs"):
+        (ws / name).symlink_to(REPO / name)
+    shutil.copytree(REPO / "checkpoints" / "demo", ws / "checkpoints" / "demo")
+    (ws / "data").mkdir()
+    _sceneflow(require_shared("data/sceneflow_sampler"), ws / "data" / "sceneflow")
+    (ws / "data" / "real").symlink_to(ws / "data" / "sample")
+    (ws / "tmp").mkdir()
+    _images(ws)
+    _middlebury(ws)
+    done: dict[str, tuple[int, str]] = {}
+    old = os.getcwd()
+    os.chdir(ws)
+    try:
+        for _, command in ALL:
+            if _program(shlex.split(command)) in ("rgbnir_jax.data.sample", "acquisition render"):
+                done[command] = _in_process(_prepared(command, ws))
+    finally:
+        os.chdir(old)
+    cache = tmp_path_factory.mktemp("jax_cache")
+    pool = concurrent.futures.ThreadPoolExecutor(max_workers=2)
+    trains = {c: pool.submit(_launch, _prepared(c, ws), ws, cache) for _, c in ALL if c.startswith("python train")}
+    yield ws, done, trains
+    pool.shutdown(wait=True, cancel_futures=True)
+
+
+@pytest.mark.parametrize("where, command", ALL, ids=[f"{w}: {c[:70]}" for w, c in ALL])
+def test_documented_command_runs(where, command, workspace, monkeypatch):
+    ws, done, trains = workspace
+    argv = _prepared(command, ws)
+    program = _program(argv)
+    if command in done:
+        rc, out = done[command]
+    elif command in trains:
+        proc = trains[command].result()
+        rc, out = proc.returncode, proc.stdout + proc.stderr
+    elif program == "rgbnir_jax.training.extract":
+        for future in trains.values():
+            future.result()
+        monkeypatch.chdir(ws)
+        rc, out = _in_process(argv)
+    elif program == "acquisition capture" and "--interactive" in argv:
+        proc = _launch(argv, ws, ws / "tmp" / "cache", stdin="q")  # a pipe: keys are read from it; q quits
+        rc, out = proc.returncode, proc.stdout + proc.stderr
+    else:
+        monkeypatch.chdir(ws)
+        rc, out = _in_process(argv)
+    assert rc == 0, f"{where}: {' '.join(argv)}\n{out[-3000:]}"
+    if program == "train.py":  # one step: frozen parameters kept bit for bit, most trainable ones moved
+        workdir = ws / argv[argv.index("--workdir") + 1]
+        config = ml_collections.ConfigDict(json.loads((workdir / "config.json").read_text()))
+        history = [json.loads(line) for line in (workdir / "metrics.jsonl").read_text().splitlines()]
+        monkeypatch.chdir(ws)  # the config's checkpoint paths are the command's, relative to the workspace
+        check_one_run(config, workdir, history, 1)
+    if program == "eval.py":
+        out_dir = argv[argv.index("--out") + 1] if "--out" in argv else "out/eval"
+        assert (ws / out_dir / "results.json").exists()
+
+
+MISTAKES = [  # a user's mistake on each command line -> the one line that names it
+    (["python", "eval.py", "--data", "no/such/folder"], "does not exist"),
+    (["rgbnir-stereo", "--left", "missing.png", "--right", "missing.png"], "missing.png"),
+    (["python", "-m", "acquisition", "verify", "."], "no frames"),
+    (["python", "-m", "acquisition", "render", "--sceneflow", "no/such", "--out", "o"], "no/such"),
+    (["python", "-m", "acquisition", "capture", "--simulate", "--frames", "-1", "--out", "o"], "--frames"),
+    (["python", "-m", "rgbnir_jax.data.sample", "--frames", "0"], "--frames must be at least 1"),
+    (["python", "-m", "rgbnir_jax.training.extract", "no/such", "o.npz"], "no config.json"),
+    (["python", "-m", "rgbnir_jax.bench", "--areas", "trainig"], "unknown area 'trainig'"),
+]
+
+
+@pytest.mark.parametrize("argv, names", MISTAKES, ids=[" ".join(a[:4]) for a, _ in MISTAKES])
+def test_a_mistake_is_one_line_and_exit_2(argv, names, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    rc, out = _in_process(argv)
+    lines = [line for line in out.splitlines() if line.strip() and not line.startswith("usage:")
+             and not line.startswith(" ")]
+    assert rc == 2 and "Traceback" not in out and names in out, out
+    assert len([line for line in lines if "error" in line]) == 1, out

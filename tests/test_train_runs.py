@@ -1,19 +1,17 @@
-"""The trainer end to end on tiny shapes: one step of every config (frozen parameters unchanged, trainable
-ones changed), exact resume, a bad key failing before compilation, device-count invariance (2 virtual CPU
+"""The trainer end to end on tiny shapes: the tiny config's steps (frozen parameters unchanged, trainable
+ones changed; every other config's documented command gets the same check in test_documented_commands.py),
+exact resume, a bad key failing before compilation, device-count invariance (2 virtual CPU
 devices) and 2 processes with `jax.distributed` in lock-step.
 
-The three subprocess runs start together with the first test (the two distributed processes must run at the
+The subprocess runs start together with the first test (the two distributed processes must run at the
 same time anyway) and compile while the in-process tests run; their own tests collect them at the end."""
-
-import json
-import re
 
 import jax
 import numpy as np
 import pytest
 
-from train_helpers import (SMALL_MODEL, finish, flat_params, free_port, launch_train, load_config, logged_losses,
-                           restored_params, tiny_config, tiny_flags)
+from train_helpers import (check_one_run, finish, free_port, launch_train, load_config, logged_losses, tiny_config,
+                           tiny_flags)
 from rgbnir_jax.training.config import folder_source, procedural_source
 from rgbnir_jax.training.loop import train
 
@@ -56,55 +54,11 @@ def subprocess_runs(tmp_path_factory):
             p.communicate()
 
 
-def _one_step_config(name):
-    c = load_config(name)
-    c.model.update(dict(SMALL_MODEL, **({} if name == "feature_fusion" else {"shared_backbone": True})))
-    c.data.train = procedural_source(num_scenes=2, height=40, width=48, seed=0, render=False)
-    c.data.mixed = []
-    c.data.crop = (32, 32)
-    c.data.augment = False
-    c.batch_size, c.num_steps, c.train_iters = 1, 1, 1
-    c.log_every, c.checkpoint_every, c.progress = 1, 1, False
-    c.allow_random_init = True  # fresh weights under the recipe's freezing: the step is what is tested
-    if name == "feature_fusion":
-        c.loss.lidar_max_points = 16
-    return c
-
-
-def _check_one_run(c, workdir, history, step):
-    """The run logged finite metrics; at checkpoint `step` frozen parameters equal their initial values
-    bit for bit and most trainable ones changed; the workdir holds the run's records."""
-    assert history and all(np.isfinite(r["loss"]) and r["finite"] == 1.0 for r in history)
-    from rgbnir_jax.training.tasks import make_task
-
-    before = flat_params(jax.device_get(make_task(c).init_variables()["params"]))
-    after = flat_params(restored_params(workdir, step))
-    assert before.keys() == after.keys()
-    frozen = [p for p in before if any(re.search(f, p) for f in c.frozen)]
-    assert bool(frozen) == bool(c.frozen)
-    for p in frozen:
-        np.testing.assert_array_equal(after[p], before[p], err_msg=p)
-    changed = [p for p in before if p not in frozen and not np.array_equal(after[p], before[p])]
-    assert len(changed) > 0.5 * (len(before) - len(frozen)), f"only {len(changed)} trainable tensors changed"
-    rows = [json.loads(l) for l in (workdir / "metrics.jsonl").read_text().splitlines()]
-    assert rows[0]["step"] == 1 and "loss" in rows[0]
-    assert (workdir / "loss_curve.png").exists() and (workdir / "config.json").exists()
-    assert list((workdir / "tb").iterdir()) and (workdir / "git.txt").read_text().strip()
-
-
-@pytest.mark.parametrize("name", ["raft_stereo", "feature_fusion", "image_fusion"])
-def test_one_step_of_every_config(name, tmp_path, subprocess_runs):
-    del subprocess_runs  # requested here only so that the subprocess runs start first and compile meanwhile
-    c = _one_step_config(name)
-    history = train(c, tmp_path)
-    assert len(history) == 1
-    _check_one_run(c, tmp_path, history, 1)
-
-
-def test_tiny_config_steps(uninterrupted):
+def test_tiny_config_steps(uninterrupted, subprocess_runs):
     """configs/tiny.py (shrunk): its reference run below; checkpoint 2 against the initial parameters."""
+    del subprocess_runs  # requested here only so that the subprocess runs start first and compile meanwhile
     losses, workdir, history = uninterrupted
-    _check_one_run(tiny_config(), workdir, history, 2)
+    check_one_run(tiny_config(), workdir, history, 2)
 
 
 @pytest.fixture(scope="module")
@@ -127,6 +81,13 @@ def test_exact_resume(uninterrupted, tmp_path):
     np.testing.assert_allclose([r["loss"] for r in second], uninterrupted[2:], rtol=1e-6)  # step 3 redone
 
 
+def _procedural(name):
+    """configs/<name>.py on procedural data: only its missing checkpoints are wrong."""
+    c = load_config(name)
+    c.data.train, c.data.mixed = procedural_source(num_scenes=2), []
+    return c
+
+
 def test_bad_key_or_path_fails_before_compiling(tmp_path):
     c = tiny_config()
     c.model.hiden_dims = (8, 8, 8)
@@ -140,12 +101,10 @@ def test_bad_key_or_path_fails_before_compiling(tmp_path):
     c.data.train = folder_source(str(tmp_path / "no_such_dataset"))
     with pytest.raises(FileNotFoundError, match="no_such_dataset"):
         train(c, tmp_path)
-    c = _one_step_config("feature_fusion")
-    c.allow_random_init = False
+    c = _procedural("feature_fusion")
     with pytest.raises(ValueError, match="init_checkpoint.*allow_random_init"):
         train(c, tmp_path)
-    c = _one_step_config("image_fusion")
-    c.allow_random_init = False
+    c = _procedural("image_fusion")
     with pytest.raises(ValueError, match="stereo_checkpoint"):
         train(c, tmp_path)
     assert not (tmp_path / "metrics.jsonl").exists() and not (tmp_path / "checkpoints").exists()

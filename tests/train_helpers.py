@@ -7,6 +7,7 @@ import importlib.util
 import json
 import os
 import pathlib
+import re
 import subprocess
 import sys
 
@@ -108,3 +109,27 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def check_one_run(c, workdir, history, step):
+    """The run logged finite metrics; at checkpoint `step` frozen parameters equal their initial values
+    bit for bit and most trainable ones changed; the workdir holds the run's records."""
+    import jax
+
+    from rgbnir_jax.training.tasks import make_task
+
+    assert history and all(np.isfinite(r["loss"]) and r["finite"] == 1.0 for r in history)
+
+    before = flat_params(jax.device_get(make_task(c).init_variables()["params"]))
+    after = flat_params(restored_params(workdir, step))
+    assert before.keys() == after.keys()
+    frozen = [p for p in before if any(re.search(f, p) for f in c.frozen)]
+    assert bool(frozen) == bool(c.frozen)
+    for p in frozen:
+        np.testing.assert_array_equal(after[p], before[p], err_msg=p)
+    changed = [p for p in before if p not in frozen and not np.array_equal(after[p], before[p])]
+    assert len(changed) > 0.5 * (len(before) - len(frozen)), f"only {len(changed)} trainable tensors changed"
+    rows = [json.loads(l) for l in (workdir / "metrics.jsonl").read_text().splitlines()]
+    assert rows[0]["step"] == 1 and "loss" in rows[0]
+    assert (workdir / "loss_curve.png").exists() and (workdir / "config.json").exists()
+    assert list((workdir / "tb").iterdir()) and (workdir / "git.txt").read_text().strip()

@@ -29,6 +29,7 @@ from acquisition.drivers.threaded import ThreadedSource
 from acquisition.sync import FrameSynchroniser
 from acquisition.capture import run_capture
 from acquisition.storage import SequenceWriter
+from rgbnir_jax.cli import run_command
 
 
 def viky_cti_path() -> str:
@@ -91,7 +92,13 @@ def main(argv=None) -> int:
     parser.add_argument("--fps", type=float, default=5.0, help="frame rate of the simulated cameras, Hz")
     parser.add_argument("--size", type=int, nargs=2, default=(120, 160), metavar=("H", "W"), help="image size, px")
     parser.add_argument("--serials", nargs=2, default=("0", "1"), metavar=("LEFT", "RIGHT"))
+    parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
     args = parser.parse_args(argv)
+    return run_command("python -m acquisition.drivers.viky", lambda: _capture(args), debug=args.debug,
+                       interrupted=lambda: "frames committed so far are complete; the same command continues")
+
+
+def _capture(args) -> int:
     height, width = args.size
     source, _ = open_viky_rig(*args.serials, settings=viky_settings(height, width, args.fps), triggers=args.frames)
     writer = SequenceWriter(args.out, nominal_calibration(height, width), frames_per_file=100)

@@ -18,7 +18,8 @@ import jax
 
 from rgbnir_jax.bench.common import run_case
 
-AREAS = ("raft_stereo", "fusion", "data", "training")  # run by default; also: conv_kernels, export
+AREAS = ("raft_stereo", "fusion", "data", "training")  # run by default
+EXTRA_AREAS = ("conv_kernels", "export")  # on request (--areas)
 
 
 def _fmt(value, spec):
@@ -34,6 +35,9 @@ def main(argv=None) -> int:
                         help=f"comma-separated benchmark modules (default {','.join(AREAS)}; also conv_kernels, "
                              "export)")
     args = parser.parse_args(argv)
+    unknown = [a for a in args.areas.split(",") if a not in AREAS + EXTRA_AREAS]
+    if unknown:
+        parser.error(f"--areas: unknown area {unknown[0]!r}; known: {', '.join(AREAS + EXTRA_AREAS)}")
 
     device = jax.devices()[0]
     print(f"# jax {jax.__version__} on {device.platform} ({device.device_kind}), {jax.device_count()} device(s), "

@@ -10,7 +10,10 @@ them:
 - Middlebury 2014 (MiddEval3) and ETH3D two-view share one scene layout: `im0.png`, `im1.png`, `disp0GT.pfm`
   (inf where unknown), `mask0nocc.png` (255 non-occluded; Middlebury 128 occluded, 0 unknown) and
   `calib.txt` with `cam0=[f 0 cx; 0 f cy; 0 0 1]`, `cam1=[...]`, `doffs` (cx1 - cx0, px) and `baseline`
-  (mm).  ETH3D's calib.txt has `dyavg`/`dymax`, Middlebury's `vmin`/`vmax`: that tells them apart.
+  (mm), plus `ndisp` (the disparity search range), `vmin`/`vmax`, `dyavg`/`dymax` in both.  Which of the two
+  a scene is comes from its path (a folder named like `eth3d*` or `middlebury*` / `MiddEval3`, or ETH3D's
+  scene names such as `delivery_area_1l`), else from `doffs`: ETH3D's rectified pairs share one principal
+  point (`doffs=0`), Middlebury 2014's never do.  `open_dataset(root, format="eth3d")` forces ETH3D.
 - KITTI 2015: `image_2/`, `image_3/` (`NNNNNN_10.png`), `disp_occ_0/` (uint16 / 256, 0 invalid), calibration
   `calib_cam_to_cam/NNNNNN.txt` (`P_rect_02`, `P_rect_03`); KITTI 2012: `colored_0/`, `colored_1/`,
   `disp_occ/`, `calib/NNNNNN.txt` (`P2`, `P3`).  A single `calib_cam_to_cam.txt` at the root serves every
@@ -32,7 +35,7 @@ from .images import read_png
 from .pfm import read_pfm
 
 __all__ = ["MIDDLEBURY_FORMAT_FILES", "find_middlebury_scenes", "find_kitti_root", "MiddleburyDataset",
-           "KittiDataset", "read_middlebury_calib", "read_kitti_calib"]
+           "KittiDataset", "middlebury_or_eth3d", "read_middlebury_calib", "read_kitti_calib"]
 
 MIDDLEBURY_FORMAT_FILES = ("im0.png", "im1.png", "calib.txt")
 KITTI_LAYOUTS = {  # name: (left, right, disparity, per-frame calibration folder, P keys)
@@ -78,14 +81,40 @@ def _calibration(K0: np.ndarray, K1: np.ndarray, baseline_m: float) -> dict:
             "doffs": float(K1[0, 2] - K0[0, 2])}
 
 
-class MiddleburyDataset:
-    """Middlebury 2014 or ETH3D two-view scenes at or below `root` (see the module doc)."""
+ETH3D_SCENE = re.compile(r"_\d+[ls]$")  # delivery_area_1l, facade_1s, ...
+BENCHMARKS = ("middlebury", "eth3d")
 
-    def __init__(self, root):
+
+def middlebury_or_eth3d(scene: pathlib.Path, calib: dict) -> str:
+    """"eth3d" or "middlebury" for a scene folder of that shared layout (see the module doc)."""
+    parts = [p.lower() for p in scene.resolve().parts]
+    if any(p.startswith("eth3d") for p in parts) or ETH3D_SCENE.search(scene.name):
+        return "eth3d"
+    if any(p.startswith(("middlebury", "middeval")) for p in parts):
+        return "middlebury"
+    return "eth3d" if calib.get("doffs", 0.0) == 0.0 else "middlebury"
+
+
+class MiddleburyDataset:
+    """Middlebury 2014 or ETH3D two-view scenes at or below `root` (see the module doc).
+
+    `benchmark`: "middlebury" or "eth3d" for every scene, or None (default) to tell each scene's from its path
+    and calibration (`middlebury_or_eth3d`); the attribute is the folder's benchmark (None if it mixes both).
+    """
+
+    has_nir = False
+
+    def __init__(self, root, benchmark: str | None = None):
+        if benchmark not in (None, *BENCHMARKS):
+            raise ValueError(f"benchmark must be one of {BENCHMARKS} or None, got {benchmark!r}")
         self.root = pathlib.Path(root)
         self.scenes = find_middlebury_scenes(self.root)
         if not self.scenes:
             raise DataError(f"{self.root}: no scene folders with {', '.join(MIDDLEBURY_FORMAT_FILES)}")
+        if benchmark is None:  # one name for the folder when its scenes agree (a mixed folder keeps None)
+            kinds = {middlebury_or_eth3d(scene, read_middlebury_calib(scene / "calib.txt")) for scene in self.scenes}
+            benchmark = kinds.pop() if len(kinds) == 1 else None
+        self.benchmark = benchmark
 
     def __len__(self) -> int:
         return len(self.scenes)
@@ -107,12 +136,13 @@ class MiddleburyDataset:
         for name, array in (("disp0GT.pfm", disparity), ("mask0nocc.png", mask)):
             if array is not None and array.shape != (h, w):
                 raise DataError(f"{scene / name}: shape {array.shape} differs from the images' {(h, w)}")
-        benchmark = "eth3d" if "dyavg" in calib or "dymax" in calib else "middlebury"
+        benchmark = self.benchmark or middlebury_or_eth3d(scene, calib)
         item = {"rgb_left": left, "rgb_right": right, "frame_id": scene.name, "disparity": disparity,
                 "condition": "unknown", "benchmark": benchmark,
                 "calibration": _calibration(calib["cam0"], calib["cam1"], calib["baseline"] / 1000.0)}
-        if "doffs" in calib:
-            item["calibration"]["doffs"] = float(calib["doffs"])
+        for key in ("doffs", "ndisp"):
+            if key in calib:
+                item["calibration"][key] = float(calib[key])
         if mask is not None:
             item["mask_nocc"] = mask
         return item
@@ -147,6 +177,8 @@ def find_kitti_root(root) -> tuple[pathlib.Path, str] | None:
 
 class KittiDataset:
     """KITTI 2012 / 2015 frames (`*_10.png`, the frames with ground truth) of a training or testing folder."""
+
+    has_nir = False
 
     def __init__(self, root):
         found = find_kitti_root(root)

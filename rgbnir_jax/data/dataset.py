@@ -9,9 +9,10 @@ from .errors import DataError
 from .released import ReleasedDataset, find_sequences
 from .sceneflow import SceneFlowDataset, find_sceneflow_scenes
 
-__all__ = ["open_dataset", "detect_format", "DEFAULT_ROOT"]
+__all__ = ["open_dataset", "detect_format", "DEFAULT_ROOT", "FORMATS"]
 
 DEFAULT_ROOT = pathlib.Path("data")
+FORMATS = ("auto", "sceneflow", "released", "middlebury", "eth3d", "kitti")
 
 
 def detect_format(root) -> str:
@@ -49,7 +50,8 @@ def open_dataset(root=DEFAULT_ROOT, *, format: str = "auto", **options):  # noqa
     Args:
       root: a SceneFlow scene folder (or a folder above several), or a released-layout sequence folder (or
         a folder above several).  Default `data/`.
-      format: "auto", "sceneflow", "released", "middlebury" (also ETH3D) or "kitti".
+      format: "auto", "sceneflow", "released", "middlebury", "eth3d" or "kitti" ("auto" tells Middlebury
+        and ETH3D scenes apart by path and calibration, `benchmarks.middlebury_or_eth3d`).
       **options: passed to `SceneFlowDataset` (lighting, seed, focal_px, on_error) or `ReleasedDataset`
         (lidar_to_camera: a 4x4 LiDAR-mm -> left-camera-mm matrix or a `jai_transform_left.npy` path,
         overriding a file's own `calibration/lidar_to_left`; supervision: "lidar" or "pseudo" (BPNet dense
@@ -61,8 +63,10 @@ def open_dataset(root=DEFAULT_ROOT, *, format: str = "auto", **options):  # noqa
         return SceneFlowDataset(root, **options)
     if kind == "released":
         return ReleasedDataset(root, **options)
-    if kind in ("middlebury", "kitti"):
+    if kind in ("middlebury", "eth3d", "kitti"):
         if options:
             raise ValueError(f"the {kind} reader takes no options, got {sorted(options)}")
-        return MiddleburyDataset(root) if kind == "middlebury" else KittiDataset(root)
-    raise ValueError(f"format must be 'auto', 'sceneflow', 'released', 'middlebury' or 'kitti', got {format!r}")
+        if kind == "kitti":
+            return KittiDataset(root)
+        return MiddleburyDataset(root, benchmark=None if format == "auto" else kind)
+    raise ValueError(f"format must be one of {FORMATS}, got {format!r}")

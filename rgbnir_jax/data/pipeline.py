@@ -291,8 +291,8 @@ def make_pipeline(dataset, *, batch_size: int, crop: tuple[int, int], seed: int 
                   num_epochs: int | None = 1, augment: bool = True, relight: Relight | None = None,
                   disparity_shift: DisparityShift | bool | None = None,
                   vertical_crop_resize: VerticalCropResize | bool | None = None,
-                  worker_count: int = 0, process_index: int | None = None,
-                  process_count: int | None = None) -> grain.IterDataset:
+                  worker_count: int = 0, read_threads: int = 2, prefetch_batches: int = 2,
+                  process_index: int | None = None, process_count: int | None = None) -> grain.IterDataset:
     """A grain pipeline over any reader (`len` + `[i]` items of `open_dataset`'s contract).
 
     Order: source -> shuffle (seed) -> repeat -> to_training_example -> [relight] -> [disparity_shift]
@@ -302,7 +302,13 @@ def make_pipeline(dataset, *, batch_size: int, crop: tuple[int, int], seed: int 
     `batch_size` is the global batch; `process_index` and `process_count` default to jax's.
     `disparity_shift` and `vertical_crop_resize` (the release's two geometric augmentations of synthetic
     data; True for the defaults) act on the whole frame before the crop, as in the release's dataloader.
+    `read_threads` threads prepare up to `prefetch_batches` batches ahead (in each of the `worker_count`
+    processes, if any).  grain's own defaults, 16 threads and 500 elements, would have the loader render
+    hundreds of SceneFlow frames ahead, competing with the train step for a small machine's cores.
     """
+    if read_threads < 1 or prefetch_batches < 1:
+        raise ValueError(f"read_threads and prefetch_batches must be at least 1, got {read_threads} and "
+                         f"{prefetch_batches}")
     if batch_size <= 0:
         raise ValueError(f"batch_size must be positive, got {batch_size}")
     index = jax.process_index() if process_index is None else int(process_index)
@@ -328,7 +334,7 @@ def make_pipeline(dataset, *, batch_size: int, crop: tuple[int, int], seed: int 
         ds = ds.random_map(VerticalFlip(), seed=seed + 3).random_map(Photometric(), seed=seed + 4)
     # blocks of `rows` consecutive examples; global batch s is blocks s*count .. s*count + count - 1
     ds = ds.batch(rows, drop_remainder=True, batch_fn=_collate)[index::count]
-    it = ds.to_iter_dataset()
+    it = ds.to_iter_dataset(grain.ReadOptions(num_threads=read_threads, prefetch_buffer_size=prefetch_batches))
     if worker_count > 0:
         it = it.mp_prefetch(grain.MultiprocessingOptions(num_workers=worker_count))
     return it

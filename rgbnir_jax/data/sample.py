@@ -15,6 +15,7 @@ import numpy as np
 from tqdm import tqdm
 
 from acquisition.synthetic import procedural_scene, render_stereo
+from rgbnir_jax.cli import run_command
 from rgbnir_jax.contract import CONDITIONS
 
 from . import layout, lidar
@@ -57,7 +58,17 @@ def main(argv=None) -> int:
     parser.add_argument("--frames", type=int, default=8)
     parser.add_argument("--size", type=int, nargs=2, default=(120, 160), metavar=("H", "W"))
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
     args = parser.parse_args(argv)
+    return run_command("python -m rgbnir_jax.data.sample", lambda: _write(args), debug=args.debug,
+                       interrupted=lambda: f"{args.out} is incomplete; run the same command again")
+
+
+def _write(args) -> int:
+    if args.frames < 1:
+        raise ValueError(f"--frames must be at least 1, got {args.frames}")
+    if min(args.size) < 16:
+        raise ValueError(f"--size must be at least 16 x 16 pixels, got {args.size[0]} x {args.size[1]}")
     write_sample(args.out, frames=args.frames, size=tuple(args.size), seed=args.seed)
     print(f"wrote {args.frames} frames to {args.out}")
     return 0

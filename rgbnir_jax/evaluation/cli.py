@@ -8,7 +8,7 @@ import sys
 import time
 
 from rgbnir_jax.cli import run_command
-from rgbnir_jax.data import open_dataset
+from rgbnir_jax.data import FORMATS, open_dataset
 
 from . import checkpoints, figures, report
 from .export import FusedExporter
@@ -25,6 +25,7 @@ class _FirstFrames:
 
     def __init__(self, dataset, count: int):
         self.dataset, self.count = dataset, min(int(count), len(dataset))
+        self.has_nir, self.benchmark = getattr(dataset, "has_nir", True), getattr(dataset, "benchmark", None)
 
     def __len__(self) -> int:
         return self.count
@@ -40,8 +41,11 @@ def build_parser() -> argparse.ArgumentParser:
         prog="eval.py", description="Evaluate stereo methods on RGB-NIR frames, per lighting condition. "
         "Without --data, a built-in procedural sequence is rendered under day, night, indoor and dark-indoor "
         "lighting. Methods whose weights are not found are skipped (and said so).")
-    p.add_argument("--data", help="dataset folder (released layout or SceneFlow, see data/README.md); "
-                   "default: the built-in procedural sequence")
+    p.add_argument("--data", help="dataset folder: the released layout, SceneFlow, or an RGB stereo benchmark "
+                   "(Middlebury 2014, ETH3D two-view, KITTI 2012/2015; RGB methods only, scored with the "
+                   "benchmark's own metric), see data/README.md; default: the built-in procedural sequence")
+    p.add_argument("--format", choices=FORMATS, default="auto",
+                   help="--data's format (default auto: detected from the folder)")
     p.add_argument("--methods", nargs="*", default=["all"],
                    help="names or patterns (comma or space separated), default all: " + ", ".join(METHODS))
     p.add_argument("--out", default=str(DEFAULT_OUT), help=f"output folder (default {DEFAULT_OUT})")
@@ -80,7 +84,7 @@ def _open(args):
     if args.data is None:
         seq = ProceduralSequence(args.frames_per_condition, tuple(args.size), args.seed)
         return seq, seq.describe()
-    return open_dataset(args.data), f"data {pathlib.Path(args.data).resolve()}"
+    return open_dataset(args.data, format=args.format), f"data {pathlib.Path(args.data).resolve()}"
 
 
 def main(argv=None) -> int:
@@ -111,14 +115,19 @@ def _run(args) -> int:
     except ValueError as err:  # bad flags, missing checkpoint path, unreadable dataset (DataError)
         print(f"eval.py: error: {err}", file=sys.stderr)
         return 2
-    runnable = [m for m in methods if not runner.missing(m)]
-    skipped = {m.name: m.unavailable or "; ".join(reasons.get(n, f"{n} weights not loaded")
-                                                  for n in runner.missing(m))
-               for m in methods if runner.missing(m)}
+    no_nir = "" if getattr(dataset, "has_nir", True) else \
+        f"{_benchmark_name(dataset)} is an RGB benchmark: its frames have no NIR views"
+    runnable = [m for m in methods if not runner.missing(m) and not (no_nir and m.needs_nir)]
+    skipped = {m.name: m.unavailable or (no_nir if m.needs_nir else "") or
+               "; ".join(reasons.get(n, f"{n} weights not loaded") for n in runner.missing(m))
+               for m in methods if m not in runnable}
     print(f"evaluating {identity}: {len(dataset)} frames")
     print(f"running {len(runnable)} methods: {', '.join(m.name for m in runnable) or '-'}")
+    by_reason: dict[str, list[str]] = {}
     for name, why in skipped.items():
-        print(f"skipped {name}: {why}")
+        by_reason.setdefault(why, []).append(name)
+    for why, names in by_reason.items():
+        print(f"skipped {', '.join(names)}: {why}")
     if not runnable:
         print("eval.py: error: no method can run (see the reasons above)", file=sys.stderr)
         return 2
@@ -146,14 +155,25 @@ def _run(args) -> int:
     return 0
 
 
+def _benchmark_name(dataset) -> str:
+    names = {"middlebury": "Middlebury 2014", "eth3d": "ETH3D", "kitti2015": "KITTI 2015", "kitti2012": "KITTI 2012"}
+    return names.get(getattr(dataset, "benchmark", None) or "", "this Middlebury / ETH3D folder")
+
+
 def _summary(results, counts, paths, exporter, seconds: float) -> None:
-    metric = "depth_rmse" if any(v.get("depth_rmse") is not None for v in results.get("all", {}).values()) \
-        else "disp_mae"
-    header, rows = report.table_rows(results, metric, with_source=False)
-    print(f"\n{report.TABLE_METRICS[metric][0]} ({report.TABLE_METRICS[metric][1]}):")
-    widths = [max(len(r[i]) for r in [header] + rows) for i in range(len(header))]
-    for r in [header] + rows:
-        print("  " + "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths))))
+    overall = results.get("all", {}).values()
+    if any(v.get("bench_epe") is not None for v in overall):  # an RGB benchmark: its own metrics
+        rules = sorted({v["bench_rule"] for v in overall if v.get("bench_rule")})
+        shown = [("bench_epe", ""), ("bench_bad", "; ".join(rules))]
+    else:
+        shown = [("depth_rmse" if any(v.get("depth_rmse") is not None for v in overall) else "disp_mae", "")]
+    for metric, note in shown:
+        header, rows = report.table_rows(results, metric, with_source=False)
+        title, unit, _ = report.TABLE_METRICS[metric]
+        print(f"\n{title} ({note or unit}):")
+        widths = [max(len(r[i]) for r in [header] + rows) for i in range(len(header))]
+        for r in [header] + rows:
+            print("  " + "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths))))
     fails = {m: v.get("depth_fail") for m, v in results.get("all", {}).items() if v.get("depth_fail")}
     if fails:
         print("depth failures (share of LiDAR points, scored at the maximum depth): "

@@ -24,7 +24,7 @@ from .report import TABLE_METRICS  # noqa: E402
 from .runner import FIGDATA  # noqa: E402
 
 ERROR_MAX_PX = 5.0
-BAR_METRICS = ("depth_rmse", "depth_mae", "delta1", "depth_fail", "disp_mae", "disp_rmse", "disp_lt1", "disp_lt3",
+BAR_METRICS = ("bench_epe", "bench_bad", "depth_rmse", "depth_mae", "delta1", "depth_fail", "disp_mae", "disp_rmse", "disp_lt1", "disp_lt3",
                "disp_lt5")
 
 
@@ -41,9 +41,12 @@ def condition_figure(folder, path, title: str = "") -> pathlib.Path | None:
     if not methods:
         return None
     meta = json.loads((folder / "meta.json").read_text())
-    rgb, nir, gt = (np.load(folder / f"{n}.npy") for n in ("rgb", "nir", "gt"))
+    rgb, gt = (np.load(folder / f"{n}.npy") for n in ("rgb", "gt"))
     fused = [i for i in INPUT_LABELS if (folder / f"input_{i}.npy").exists()]
-    inputs = [(rgb, "RGB (left)", {}), (nir[..., 0] if nir.ndim == 3 else nir, "NIR (left)", {"cmap": "gray"})]
+    inputs = [(rgb, "RGB (left)", {})]
+    if (folder / "nir.npy").exists():  # the RGB benchmarks have no NIR
+        nir = np.load(folder / "nir.npy")
+        inputs.append((nir[..., 0] if nir.ndim == 3 else nir, "NIR (left)", {"cmap": "gray"}))
     inputs += [(np.clip(np.load(folder / f"input_{i}.npy"), 0, 255).astype(np.uint8), INPUT_LABELS[i], {})
                for i in fused]
     finite = gt[np.isfinite(gt)]

@@ -70,6 +70,11 @@ class Method:
     source: str = ""
     unavailable: str = ""
 
+    @property
+    def needs_nir(self) -> bool:
+        """Whether it reads the NIR views (every input but RGB, and feature fusion): the RGB benchmarks lack them."""
+        return self.matcher == "feature-fusion" or (self.input is not None and self.input != "rgb")
+
 
 def _make_registry() -> dict[str, Method]:
     methods = {}
@@ -122,6 +127,15 @@ def required_inputs(methods: list[Method]) -> list[str]:
 def default_max_disparity(width: int) -> int:
     """SGBM's search range when none is given: a quarter of the width, a multiple of 16, in 16..256 px."""
     return int(min(256, max(16, 16 * int(np.ceil(width / 4 / 16)))))
+
+
+def sgbm_range(frame: dict, width: int) -> int:
+    """SGBM's search range for `frame`: the benchmark's own `ndisp` (Middlebury / ETH3D calib.txt) rounded up to
+    a multiple of 16 where the calibration gives it, else `default_max_disparity(width)`."""
+    ndisp = frame.get("calibration", {}).get("ndisp")
+    if ndisp and ndisp > 0:
+        return int(16 * np.ceil(ndisp / 16))
+    return default_max_disparity(width)
 
 
 def _fill_invalid(disp: np.ndarray, valid: np.ndarray) -> np.ndarray:
@@ -206,9 +220,12 @@ class MethodRunner:
         if name in cache:
             return cache[name]
         rgb = np.stack([frame["rgb_left"], frame["rgb_right"]]).astype(np.float32)
-        nir = np.stack([frame["nir_left"], frame["nir_right"]]).astype(np.float32)
-        if nir.ndim == 3:
-            nir = nir[..., None]
+        if name != "rgb":
+            if "nir_left" not in frame or "nir_right" not in frame:
+                raise ValueError(f"input {name!r} needs the NIR views, and frame {frame.get('frame_id')} has none")
+            nir = np.stack([frame["nir_left"], frame["nir_right"]]).astype(np.float32)
+            if nir.ndim == 3:
+                nir = nir[..., None]
         if name == "rgb":
             pair = rgb
         elif name == "nir":
@@ -247,6 +264,6 @@ class MethodRunner:
         if method.matcher == "raft":
             out = self.models["raft"].disparity(left, right, iters=self.raft_iters)
             return np.asarray(out)[0].astype(np.float32), {}
-        max_disp = self.max_disparity or default_max_disparity(left.shape[1])
+        max_disp = self.max_disparity or sgbm_range(frame, left.shape[1])
         disp, density = sgbm_disparity(left, right, max_disp)
         return disp, {"density": density}

@@ -3,6 +3,8 @@
 `results.json` is `{condition: {method: {metric: value}}}`: conditions are the lighting groups present (in
 the order day, night, indoor, dark-indoor, then others) and `all`; metrics are those of `metrics.py` pooled
 over the condition's frames (`depth_fail`: the share of LiDAR points where the prediction gave no valid depth),
+plus, on the RGB benchmarks, their own `bench_epe` / `bench_bad` (non-occluded pixels) and `bench_epe_all` /
+`bench_bad_all` (every valid pixel) with `bench_rule` naming the bad-pixel test (`benchmark_metrics.py`),
 plus `frames` (frames run) and, for SGBM, `density` (mean share of pixels it estimated before hole filling).
 Undefined values (no ground truth of that kind) are `null`.  Counts of what could not be scored go to
 `counts.json` and the markdown report.
@@ -21,11 +23,15 @@ import json
 import math
 import pathlib
 
-from . import metrics
+from . import benchmark_metrics, metrics
 from .methods import METHODS
 from rgbnir_jax.contract import CONDITIONS
 
 TABLE_METRICS = {  # name: (title, unit, digits)
+    "bench_epe": ("End-point error, the benchmark's protocol", "px, mean of per-image EPE over non-occluded "
+                  "valid pixels; lower is better", 3),
+    "bench_bad": ("Bad pixels, the benchmark's threshold", "share: Middlebury error > 2 px, ETH3D > 1 px, KITTI "
+                  "D1 > 3 px and > 5%; lower is better", 4),
     "depth_rmse": ("Depth RMSE", "m, lower is better", 3), "depth_mae": ("Depth MAE", "m, lower is better", 3),
     "delta1": ("delta < 1.25", "share, higher is better", 3), "delta2": ("delta < 1.25^2", "share", 3),
     "delta3": ("delta < 1.25^3", "share", 3),
@@ -65,6 +71,11 @@ def aggregate(records: list[dict]) -> dict:
                 continue
             values = metrics.finish_disparity(metrics.pool_stats(r["disparity"] for r in rows if r["disparity"]))
             values.update(metrics.finish_depth(metrics.pool_stats(r["depth"] for r in rows if r["depth"])))
+            bench = [r["benchmark"] for r in rows if r.get("benchmark")]
+            if bench:
+                values.update(benchmark_metrics.finish_benchmark(bench))
+                values["bench_rule"] = "; ".join(benchmark_metrics.BENCHMARK_RULES[b].describe()
+                                                 for b in benchmark_metrics.benchmark_names(bench))
             values["frames"] = len(rows)
             dens = [r["extra"]["density"] for r in rows if "density" in r.get("extra", {})]
             if dens:

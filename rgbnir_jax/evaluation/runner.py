@@ -6,7 +6,8 @@ Files under `out/`:
   refused unless `fresh=True`.
 - `frames.jsonl`: one JSON record per line, flushed and synced after each, so an interrupted evaluation loses
   at most the method it was running.  Kinds: `result` (index, frame_id, condition, method, additive
-  `disparity` / `depth` statistics of `metrics.py` or None, seconds, extra), `bad_frame` (unreadable frame
+  `disparity` / `depth` statistics of `metrics.py` or None, `benchmark` statistics of `benchmark_metrics.py`
+  on a Middlebury / ETH3D / KITTI item or None, seconds, extra), `bad_frame` (unreadable frame
   and its error), `method_error` (a method that raised on a frame).  On a rerun the records already there
   are kept and only the missing (frame, method) pairs are computed; a torn last line is dropped.
 - `figdata/<condition>/`: the inputs, ground truth and every method's disparity of the first frame of each
@@ -25,7 +26,7 @@ from typing import Callable
 import numpy as np
 from tqdm import tqdm
 
-from . import metrics
+from . import benchmark_metrics, metrics
 from .methods import Method, MethodRunner
 
 FRAMES_FILE = "frames.jsonl"
@@ -84,7 +85,8 @@ def _figure_dir(out: pathlib.Path, frame: dict, index: int) -> pathlib.Path | No
         return folder if json.loads(meta.read_text())["index"] == index else None
     folder.mkdir(parents=True, exist_ok=True)
     np.save(folder / "rgb.npy", np.asarray(frame["rgb_left"]))
-    np.save(folder / "nir.npy", np.asarray(frame["nir_left"]))
+    if "nir_left" in frame:  # the RGB benchmarks have none
+        np.save(folder / "nir.npy", np.asarray(frame["nir_left"]))
     np.save(folder / "gt.npy", np.asarray(frame.get("disparity", np.full(np.shape(frame["rgb_left"])[:2],
                                                                           np.nan)), np.float32))
     meta.write_text(json.dumps({"index": index, "frame_id": str(frame["frame_id"])}))
@@ -92,22 +94,29 @@ def _figure_dir(out: pathlib.Path, frame: dict, index: int) -> pathlib.Path | No
 
 
 def frame_stats(pred: np.ndarray, frame: dict, max_depth_m: float = metrics.DEFAULT_MAX_DEPTH_M
-                ) -> tuple[dict | None, dict | None]:
-    """(disparity stats or None, depth stats or None) of one prediction: against the dense `disparity` where it
-    has finite values, and at the `lidar_uvd` points ((M, 3) u, v, d or (M, 4) with Z in metres) with the
-    frame's calibration (`fx`, `baseline_m`, and the principal-point offset from `K_left` / `K_right` or
-    `doffs`)."""
+                ) -> tuple[dict | None, dict | None, dict | None]:
+    """(disparity stats, depth stats, benchmark stats), each None where the frame has no such ground truth.
+
+    Disparity: against the dense `disparity` where it has finite values.  Depth: at the `lidar_uvd` points
+    ((M, 3) u, v, d or (M, 4) with Z in metres), or on a benchmark item at its scored ground-truth pixels
+    (`benchmark_metrics.dense_depth_points`), with the frame's
+    calibration (`fx`, `baseline_m`, and the principal-point offset from `K_left` / `K_right` or `doffs`).
+    Benchmark: the benchmark's own EPE and bad-pixel statistics (`benchmark_metrics.frame_benchmark_stats`).
+    """
     gt = frame.get("disparity")
     disp = None
     if gt is not None and np.isfinite(gt).any():
         disp = metrics.disparity_stats(pred, gt)
+    bench = benchmark_metrics.frame_benchmark_stats(pred, frame)
     uvd = frame.get("lidar_uvd")
+    if uvd is None and bench is not None:
+        uvd = benchmark_metrics.dense_depth_points(frame)
     depth = None
     if uvd is not None and len(uvd):
         cal = frame["calibration"]
         depth = metrics.depth_stats(pred, uvd, cal["fx"], cal["baseline_m"],
                                     offset_px=metrics.principal_point_offset(cal), max_depth_m=max_depth_m)
-    return disp, depth
+    return disp, depth, bench
 
 
 def _postfix(running: dict[str, dict], methods: list[Method]) -> dict:
@@ -182,13 +191,13 @@ def evaluate(dataset, runner: MethodRunner, methods: list[Method], out, *, ident
                                 "error": f"{type(err).__name__}: {err}"})
                     continue
                 seconds = time.perf_counter() - start
-                disp, depth = frame_stats(pred, frame, max_depth_m)
+                disp, depth, bench = frame_stats(pred, frame, max_depth_m)
                 if fig is not None:
                     np.save(fig / f"method_{method.name}.npy", pred)
                     if method.input and method.input not in ("rgb", "nir"):
                         np.save(fig / f"input_{method.input}.npy", cache[method.input][0])
                 _append(f, {"kind": "result", **base, "method": method.name, "disparity": disp, "depth": depth,
-                            "seconds": seconds, "extra": extra})
+                            "benchmark": bench, "seconds": seconds, "extra": extra})
                 slot = running.setdefault(method.name, {"disparity": [], "depth": []})
                 for key, value in (("disparity", disp), ("depth", depth)):
                     if value:

@@ -8,6 +8,7 @@ Keys every task shares sit at the top; the task's own keys in its section (`conf
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import pathlib
 
@@ -61,7 +62,9 @@ def base_config(task: str) -> ml_collections.ConfigDict:
         raise ValueError(f"task must be one of {TASKS}, got {task!r}")
     c = ml_collections.ConfigDict()
     c.task = task
-    c.model = ml_collections.ConfigDict()  # fields of RAFTStereoConfig / FeatureFusionConfig
+    # every field of the architecture with its default, so that any of them can be overridden from the flags
+    arch = FeatureFusionConfig if task == "feature_fusion" else RAFTStereoConfig
+    c.model = ml_collections.ConfigDict({f.name: f.default for f in dataclasses.fields(arch)})
     c.init_checkpoint = ""            # .pth / .npz / .safetensors / orbax dir of the trained model, or fresh
     c.allow_random_init = False       # configs that freeze pretrained parts refuse to start from random weights
     c.frozen = ()                     # regexes of parameter paths that do not train
@@ -80,8 +83,11 @@ def base_config(task: str) -> ml_collections.ConfigDict:
                                              clip_norm=1.0, extra_schedule_steps=100))
     c.loss = ml_collections.ConfigDict(dict(gamma=0.9, max_disparity=700.0, lidar_weight=0.0, lidar_radius=5,
                                             lidar_max_points=4096, photometric_weight=0.0))
+    # data.workers: loader processes (0: threads of this one); read_threads, prefetch_batches: the loader's
+    # threads and how many batches they prepare ahead of the step
     c.data = ml_collections.ConfigDict(dict(train=procedural_source(), mixed=[], first_epochs=1,
-                                            crop=(320, 720), augment=True, shuffle=True, workers=0))
+                                            crop=(320, 720), augment=True, shuffle=True, workers=0,
+                                            read_threads=2, prefetch_batches=2))
     c.distributed = ml_collections.ConfigDict(dict(coordinator_address="", num_processes=0, process_id=-1))
     c[task] = ml_collections.ConfigDict(_SECTIONS[task])
     return c

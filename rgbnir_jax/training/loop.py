@@ -92,7 +92,8 @@ def train(config, workdir: str | pathlib.Path, *, stop_after_steps: int = 0) -> 
                                    seed=config.seed)
     pipeline = make_pipeline(source, batch_size=config.batch_size, crop=tuple(config.data.crop), seed=config.seed,
                              shuffle=shuffle and config.data.shuffle, num_epochs=None, augment=config.data.augment,
-                             worker_count=config.data.workers)
+                             worker_count=config.data.workers, read_threads=config.data.read_threads,
+                             prefetch_batches=config.data.prefetch_batches)
     batches = iter(pipeline)
     ckpt = Checkpointer(workdir / "checkpoints", keep=config.keep_checkpoints)
     start = 0
@@ -146,6 +147,8 @@ def train(config, workdir: str | pathlib.Path, *, stop_after_steps: int = 0) -> 
         logger.message(f"{len(history)} logged steps in {time.perf_counter() - t0:.1f} s")
         logger.close()
         ckpt.close()
+        if hasattr(batches, "close"):  # stop the loader's threads, which would keep preparing batches at exit
+            batches.close()
         if jax.process_index() == 0:
             plot_loss_curve(workdir / "metrics.jsonl", workdir / "loss_curve.png")
     return history
