@@ -9,6 +9,7 @@ resumes.  The logic lives in `rgbnir_jax.training`.
 
 from __future__ import annotations
 
+import pathlib
 import sys
 
 from absl import flags, logging
@@ -18,38 +19,57 @@ from rgbnir_jax.cli import run_command
 from rgbnir_jax.training.config import validate
 from rgbnir_jax.training.loop import train
 
-_CONFIG = config_flags.DEFINE_config_file("config", None, "path to a config file (configs/NAME.py)",
-                                          lock_config=True)
-_WORKDIR = flags.DEFINE_string("workdir", None, "where checkpoints, metrics and plots go")
-_STOP = flags.DEFINE_integer("stop_after_steps", 0, "end this invocation after N steps (running again resumes)")
-_DEBUG = flags.DEFINE_boolean("debug", False, "show tracebacks of errors")
-_CHECK = flags.DEFINE_boolean("check", False, "load the config with the overrides, check its keys and values "
-                              "(not its data paths) and exit")
+
+def _flags(argv: list[str]) -> tuple[flags.FlagValues, dict]:
+    """This command's flags, in a set of their own (so that `main` can run again in one process); the config
+    overrides are read from `argv`."""
+    fv = flags.FlagValues()
+    holders = {
+        "config": config_flags.DEFINE_config_file("config", None, "path to a config file (configs/NAME.py)",
+                                                  flag_values=fv, lock_config=True, sys_argv=argv),
+        "workdir": flags.DEFINE_string("workdir", None, "where checkpoints, metrics and plots go", flag_values=fv),
+        "stop": flags.DEFINE_integer("stop_after_steps", 0, "end this invocation after N steps (running again "
+                                     "resumes)", flag_values=fv),
+        "debug": flags.DEFINE_boolean("debug", False, "show tracebacks of errors", flag_values=fv),
+        "check": flags.DEFINE_boolean("check", False, "load the config with the overrides, check its keys and "
+                                      "values (not its data paths) and exit", flag_values=fv),
+    }
+    return fv, holders
 
 
 def main(argv=None) -> int:
     argv = list(sys.argv if argv is None else argv)
+    fv, f = _flags(argv)
+    if "--help" in argv or "-h" in argv:
+        print(__doc__ + "\nflags:\n" + fv.get_help())
+        return 0
 
     def body() -> int:
+        for i, arg in enumerate(argv):  # absl's own message for a missing file is a paragraph
+            path = arg.split("=", 1)[1] if arg.startswith("--config=") else (
+                argv[i + 1] if arg == "--config" and i + 1 < len(argv) else None)
+            if path is not None and not pathlib.Path(path.split(":", 1)[0]).is_file():
+                raise ValueError(f"--config: {path} is not a file (configs/NAME.py)")
         try:
-            rest = flags.FLAGS(argv)
+            rest = fv(argv)
         except flags.Error as error:
             raise ValueError(str(error)) from error
         if len(rest) > 1:
             raise ValueError(f"unexpected arguments: {rest[1:]}")
-        if _CONFIG.value is None or not _WORKDIR.value:
+        config, workdir = f["config"].value, f["workdir"].value
+        if config is None or not workdir:
             raise ValueError("--config and --workdir are required (python train.py --config configs/NAME.py "
                              "--workdir DIR)")
-        if _CHECK.value:
-            validate(_CONFIG.value, check_paths=False)
-            print(f"config ok: task {_CONFIG.value.task}")
+        if f["check"].value:
+            validate(config, check_paths=False)
+            print(f"config ok: task {config.task}")
             return 0
         logging.set_verbosity(logging.WARNING)  # orbax logs every file it writes at INFO
-        train(_CONFIG.value, _WORKDIR.value, stop_after_steps=_STOP.value)
+        train(config, workdir, stop_after_steps=f["stop"].value)
         return 0
 
-    return run_command("train.py", body, debug="--debug" in argv,
-                       interrupted=lambda: f"the same command resumes from the last checkpoint in {_WORKDIR.value}")
+    return run_command("train.py", body, debug="--debug" in argv, interrupted=lambda: (
+        f"the same command resumes from the last checkpoint in {f['workdir'].value}"))
 
 
 if __name__ == "__main__":

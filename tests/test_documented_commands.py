@@ -5,15 +5,16 @@ block runs as written, with short settings, in a workspace laid out as a new use
   indented code blocks (continuations joined, `cmd && cmd` split, comments cut).  Usage synopses (`[--option]`)
   and the test command are left out; commands in running prose are not collected.
 - Short settings are appended (`SHORT`, the last value of a flag wins): one training step of a small model
-  (the demo weights' architecture, so the documented checkpoints load) in float32 (but for the feature-fusion
-  recipe's own command, which keeps its bfloat16), one frame, one iteration.
+  (the demo weights' architecture, so the documented checkpoints load) in float32, one frame, one
+  iteration.  Images are 120 x 160 like the sample's, so the compiled models are shared between commands.
 - What a user downloads is stood in for (`DOWNLOADS`): the released `.pth` weights by the committed demo
   weights, SceneFlow (`data/sceneflow`) by crops of the shared SceneFlow sampler, the released real data (`data/real`) by
   the sample, a Middlebury folder by a tiny scene in that format; `DIR` and the images, videos and `/tmp`
   folders the commands name are made in the workspace.  Commands that need the rig's hardware are listed in
   `HARDWARE` and not run.
-- The training runs (subprocesses, two at a time, one compilation cache) start first and compile while the
-  other commands run in this process; `rgbnir_jax.training.extract` runs after them, on their workdirs.
+- The training commands start first, in two processes side by side (`train.main` per command, one
+  compilation cache), while the other commands run in this one; `rgbnir_jax.training.extract` runs after
+  them, on their workdirs.
 """
 
 from __future__ import annotations
@@ -58,7 +59,7 @@ TRAIN_SHORT = ["--config.model.hidden_dims=(32,32,32)", "--config.model.n_downsa
 SHORT = {  # program -> flags appended
     "train.py": TRAIN_SHORT,
     "eval.py": ["--max-frames", "1", "--iters", "1", "--feature-fusion-iters", "1", "--frames-per-condition", "1",
-                "--size", "48", "64", "--no-progress"],
+                "--no-progress"],
     "rgbnir-stereo": ["--iters", "1"],
     "acquisition render": ["--max-frames", "1", "--renders-per-frame", "1"],
     "acquisition capture": ["--size", "48", "64"],
@@ -114,8 +115,8 @@ def _prepared(command: str, ws: pathlib.Path) -> list[str]:
     argv = shlex.split(command)
     program = _program(argv)
     short = list(SHORT.get(program, []))
-    if program == "train.py" and "--workdir runs/feature_fusion" not in command:
-        short.append("--config.compute_dtype=float32")  # bfloat16 steps compile 2-3x longer: one run keeps it
+    if program == "train.py":
+        short.append("--config.compute_dtype=float32")  # the recipes' bfloat16 steps compile 2-3x longer
     return argv + short
 
 
@@ -131,8 +132,8 @@ def test_the_docs_document_commands():
 
 def _images(ws: pathlib.Path) -> None:
     rng = np.random.default_rng(0)
-    base = cv2.GaussianBlur(rng.integers(0, 256, (48, 72, 3)).astype(np.uint8), (3, 3), 0)
-    left, right = base[:, :64], base[:, 4:68]
+    base = cv2.GaussianBlur(rng.integers(0, 256, (120, 168, 3)).astype(np.uint8), (3, 3), 0)
+    left, right = base[:, :160], base[:, 4:164]
     for i in range(2):
         for side, image in (("left", left), ("right", right)):
             (ws / side).mkdir(exist_ok=True)
@@ -140,7 +141,7 @@ def _images(ws: pathlib.Path) -> None:
     for name, image in (("L", left), ("R", right), ("NL", left[..., 1]), ("NR", right[..., 1])):
         cv2.imwrite(str(ws / f"{name}.png"), image)
     for side, image in (("left", left), ("right", right)):
-        video = cv2.VideoWriter(str(ws / f"{side}.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 5, (64, 48))
+        video = cv2.VideoWriter(str(ws / f"{side}.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 5, (160, 120))
         for _ in range(2):
             video.write(image)
         video.release()
@@ -172,12 +173,41 @@ def _middlebury(ws: pathlib.Path) -> None:
     shutil.move(str(built / "MiddEval3"), target)
 
 
-def _launch(argv: list[str], ws: pathlib.Path, cache: pathlib.Path, stdin: str | None = None):
+def _env(cache: pathlib.Path) -> dict:
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
     env.update(JAX_PLATFORMS="cpu", PYTHONPATH=str(REPO), JAX_COMPILATION_CACHE_DIR=str(cache),
                JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
-    argv = [sys.executable] + (argv[1:] if argv[0] == "python" else ["-m", "rgbnir_jax.predict", *argv[1:]])
-    return subprocess.run(argv, cwd=ws, env=env, input=stdin, capture_output=True, text=True, timeout=600)
+    return env
+
+
+def _launch(argv: list[str], ws: pathlib.Path, cache: pathlib.Path, stdin: str | None = None):
+    return subprocess.run([sys.executable, *argv[1:]], cwd=ws, env=_env(cache), input=stdin, capture_output=True,
+                          text=True, timeout=600)
+
+
+# Runs `train.main(argv)` for each JSON argv line of stdin in one process (train.py's flags are its own per
+# call), printing {"rc", "out"} per command: the imports are paid once.
+TRAIN_RUNNER = """
+import contextlib, io, json, sys
+sys.path.insert(0, ".")
+import train
+for line in sys.stdin:
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):
+        try:
+            rc = train.main(json.loads(line))
+        except BaseException as error:  # noqa: BLE001 -- reported to the test
+            rc, _ = 99, print(repr(error), file=out)
+    print(json.dumps({"rc": rc, "out": out.getvalue()[-4000:]}), flush=True)
+"""
+
+
+def _train_in_one_process(commands: list[list[str]], ws: pathlib.Path, cache: pathlib.Path) -> list[tuple]:
+    proc = subprocess.run([sys.executable, "-c", TRAIN_RUNNER], cwd=ws, env=_env(cache), capture_output=True,
+                          text=True, timeout=900, input="".join(json.dumps(c[1:]) + "\n" for c in commands))
+    results = [json.loads(line) for line in proc.stdout.splitlines() if line.startswith("{")]
+    results += [{"rc": proc.returncode or 98, "out": proc.stderr[-4000:]}] * (len(commands) - len(results))
+    return [(r["rc"], r["out"]) for r in results]
 
 
 def _in_process(argv: list[str]) -> tuple[int, str]:
@@ -226,8 +256,11 @@ def workspace(tmp_path_factory):
     finally:
         os.chdir(old)
     cache = tmp_path_factory.mktemp("jax_cache")
+    commands = [c for _, c in ALL if c.startswith("python train")]
+    halves = [commands[0::2], commands[1::2]]  # two processes, side by side with this one's commands
     pool = concurrent.futures.ThreadPoolExecutor(max_workers=2)
-    trains = {c: pool.submit(_launch, _prepared(c, ws), ws, cache) for _, c in ALL if c.startswith("python train")}
+    futures = [pool.submit(_train_in_one_process, [_prepared(c, ws) for c in half], ws, cache) for half in halves]
+    trains = {c: (future, i) for half, future in zip(halves, futures) for i, c in enumerate(half)}
     yield ws, done, trains
     pool.shutdown(wait=True, cancel_futures=True)
 
@@ -240,10 +273,10 @@ def test_documented_command_runs(where, command, workspace, monkeypatch):
     if command in done:
         rc, out = done[command]
     elif command in trains:
-        proc = trains[command].result()
-        rc, out = proc.returncode, proc.stdout + proc.stderr
+        future, i = trains[command]
+        rc, out = future.result()[i]
     elif program == "rgbnir_jax.training.extract":
-        for future in trains.values():
+        for future, _ in trains.values():
             future.result()
         monkeypatch.chdir(ws)
         rc, out = _in_process(argv)
@@ -285,3 +318,27 @@ def test_a_mistake_is_one_line_and_exit_2(argv, names, tmp_path, monkeypatch):
              and not line.startswith(" ")]
     assert rc == 2 and "Traceback" not in out and names in out, out
     assert len([line for line in lines if "error" in line]) == 1, out
+
+
+TRAIN_MISTAKES = [  # train.py's
+    (["--config", "configs/nope.py", "--workdir", "w"], "--config: configs/nope.py is not a file"),
+    (["--config", "configs/tiny.py", "--workdir", "w", "--config.num_stepz=3"], 'Did you mean "num_steps"'),
+    (["--config", "configs/tiny.py", "--workdir", "w", "--config.batch_size=-1"], "batch_size"),
+    (["--config", "configs/raft_stereo.py", "--workdir", "w", "--config.data.train.root=no/such"], "no/such"),
+    (["--config", "configs/tiny.py"], "--workdir are required"),
+]
+
+
+def test_train_mistakes_are_one_line_and_exit_2(capsys):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("train_command", REPO / "train.py")
+    train = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(train)
+    for args, names in TRAIN_MISTAKES:
+        with pytest.MonkeyPatch.context() as mp:
+            mp.chdir(REPO)
+            rc = train.main(["train.py", *args])
+        err = capsys.readouterr().err
+        assert rc == 2 and "Traceback" not in err and names in err, err
+        assert len(err.strip().splitlines()) == 1, err

@@ -4,8 +4,9 @@ Cases.  `configs/feature_fusion.py` gives the main task (bAFF fusion, schedule f
 n_downsample 2, 3 GRU levels, its losses: dense sequence + LiDAR + photometric), the optimiser with its frozen
 parts (`fnet/`, `update_block/`, so only the fusion, `conv_pyramid`, `cnet` and `context_zqr_convs` train)
 and the state donated to the step.  Batch 1, fresh weights (no checkpoint), a synthetic batch: random RGB /
-NIR pairs, a random dense disparity, all valid, no LiDAR samples.  Two sizes: 160 x 352 with 4 iterations
-and 320 x 720 with the config's 12 (24 GRU updates, every one upsampled into the loss), each as a full
+NIR pairs, a random dense disparity, all valid, no LiDAR samples; float32, as the release runs on a CPU
+(its `torch.cuda.amp.autocast` does nothing there).  Two sizes: 160 x 352 with 4 iterations and 320 x 720
+with 12 (24 GRU updates, every one upsampled into the loss; the recipe itself trains with 7), each as a full
 `train_step` row and a `forward` row (the loss alone, no gradient).  Also the RAFT-Stereo fine-tuning step
 (`configs/raft_stereo.py`) and the image-fusion step (`configs/image_fusion.py`, HSVNet through a frozen
 RAFT-Stereo) at 160 x 352, 4 iterations.  `quick=True`: 64 x 96 and 2 iterations.
@@ -66,6 +67,7 @@ def _config(h: int, w: int, iters: int | None, name: str = "feature_fusion"):
     """configs/<name>.py at batch 1 on an (h, w) crop, on procedural data (no dataset folders needed), fresh
     weights (timing does not depend on their values)."""
     cfg = _base_config(name)
+    cfg.compute_dtype = "float32"  # as the release runs on a CPU: its autocast is CUDA's, a no-op here
     cfg.allow_random_init = True
     cfg.batch_size = 1
     cfg.data.crop = (h, w)
@@ -145,11 +147,11 @@ def _setup(h: int, w: int, iters: int | None, name: str = "feature_fusion", *, f
 
 
 def benchmarks(*, quick: bool) -> list[Case]:
-    sizes = [(64, 96, 2)] if quick else [(160, 352, 4), (320, 720, None)]  # None: the config's train_iters
+    sizes = [(64, 96, 2)] if quick else [(160, 352, 4), (320, 720, 12)]  # issue 11's two cases
     cases = []
     note = "jit(train_step), state donated and threaded; fresh weights, synthetic batch"
     for h, w, iters in sizes:
-        label = iters or _base_config().train_iters
+        label = iters
         for kind, forward_only in (("train_step", False), ("forward", True)):
             cases.append(Case(f"{kind}_feature_fusion_b1_{h}x{w}_{label}it",
                               _setup(h, w, iters, forward_only=forward_only), repeats=1 if quick else 3,

@@ -28,8 +28,8 @@ from .methods import METHODS
 from rgbnir_jax.contract import CONDITIONS
 
 TABLE_METRICS = {  # name: (title, unit, digits)
-    "bench_epe": ("End-point error, the benchmark's protocol", "px, mean of per-image EPE over non-occluded "
-                  "valid pixels; lower is better", 3),
+    "bench_epe": ("End-point error, the benchmark's protocol", "px, mean of per-image EPE over the valid pixels, "
+                  "non-occluded where the benchmark says; lower is better", 3),
     "bench_bad": ("Bad pixels, the benchmark's threshold", "share: Middlebury error > 2 px, ETH3D > 1 px, KITTI "
                   "D1 > 3 px and > 5%; lower is better", 4),
     "depth_rmse": ("Depth RMSE", "m, lower is better", 3), "depth_mae": ("Depth MAE", "m, lower is better", 3),
