@@ -60,7 +60,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--iters", type=int, default=None, help="RAFT-Stereo iterations (default: the model's)")
     p.add_argument("--feature-fusion-iters", type=int, default=None, help="feature-fusion iterations")
     p.add_argument("--max-disparity", type=int, default=None,
-                   help="SGBM search range, a multiple of 16 (default: a quarter of the width)")
+                   help="SGBM search range, a multiple of 16 (default: a benchmark's own ndisp, else a quarter "
+                   "of the width)")
     p.add_argument("--max-depth", type=float, default=DEFAULT_MAX_DEPTH_M, metavar="M",
                    help=f"depth metrics' maximum depth in metres: LiDAR points beyond it are left out, predictions "
                    f"are clipped to it and failed ones scored at it (default {DEFAULT_MAX_DEPTH_M:g}, the KITTI / "
