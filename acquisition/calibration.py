@@ -15,6 +15,7 @@ import cv2
 import numpy as np
 
 from acquisition.checkerboard import checkerboard_points
+from rgbnir_jax.data.rectify import Rectification
 
 
 @dataclasses.dataclass(frozen=True)
@@ -94,23 +95,6 @@ def calibrate_stereo_points(object_points: Sequence[np.ndarray], left_points: Se
                              float(rms_left), float(rms_right), float(rms))
 
 
-@dataclasses.dataclass(frozen=True)
-class Rectification:
-    """Rectifying rotations R1, R2, projections P1, P2 (3x4), disparity-to-depth Q (4x4), and remap tables."""
-
-    R1: np.ndarray
-    R2: np.ndarray
-    P1: np.ndarray
-    P2: np.ndarray
-    Q: np.ndarray
-    maps_left: tuple[np.ndarray, np.ndarray]
-    maps_right: tuple[np.ndarray, np.ndarray]
-
-    def rectify(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return (cv2.remap(left, *self.maps_left, cv2.INTER_LINEAR),
-                cv2.remap(right, *self.maps_right, cv2.INTER_LINEAR))
-
-
 def rectification_maps(calibration: StereoCalibration, alpha: float = 0.0) -> Rectification:
     """Rectification of a calibrated pair (rows aligned, principal points equal); alpha 0 crops to valid pixels."""
     c = calibration
@@ -118,7 +102,7 @@ def rectification_maps(calibration: StereoCalibration, alpha: float = 0.0) -> Re
                                                 c.R, c.T.reshape(3, 1), flags=cv2.CALIB_ZERO_DISPARITY, alpha=alpha)
     maps_left = cv2.initUndistortRectifyMap(c.mtx_left, c.dist_left, R1, P1, c.image_size, cv2.CV_32FC1)
     maps_right = cv2.initUndistortRectifyMap(c.mtx_right, c.dist_right, R2, P2, c.image_size, cv2.CV_32FC1)
-    return Rectification(R1, R2, P1, P2, Q, maps_left, maps_right)
+    return Rectification(R1, R2, P1, P2, maps_left, maps_right, "calibration", Q)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -58,7 +58,9 @@ def has_own_intrinsics(calibration: dict) -> bool:
 @dataclasses.dataclass(frozen=True)
 class Rectification:
     """A rectified stereo pair: rotations R1, R2 (3x3), projections P1, P2 (3x4, px), the remap tables
-    (x, y float32 (H, W) each) and where the intrinsics came from ("hdf5" or "release")."""
+    (x, y float32 (H, W) each), where the intrinsics came from ("hdf5", "release", or "calibration" for the
+    rig's own, `acquisition.calibration.rectification_maps`) and, where computed, OpenCV's 4x4
+    disparity-to-depth matrix Q."""
 
     R1: np.ndarray
     R2: np.ndarray
@@ -67,6 +69,11 @@ class Rectification:
     maps_left: tuple[np.ndarray, np.ndarray]
     maps_right: tuple[np.ndarray, np.ndarray]
     intrinsics: str
+    Q: np.ndarray | None = None
+
+    def rectify(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The rectified (left, right) of a raw uint8 pair (`remap`)."""
+        return remap(left, self.maps_left), remap(right, self.maps_right)
 
     def projection_calibration(self, T) -> dict:
         """`calibration` for `lidar.project_lidar` in the rectified left view: `mtx_left` = P1[:3, :3],
