@@ -145,3 +145,49 @@ def test_frozen_kernel_keeps_no_input_residual():
     _, vjp_w = jax.vjp(lambda x, w: jnp.sum(jax.lax.scan(lambda h, _: (conv_vjp.conv2d(h, w, 1, 1) * 0.5, None), x,
                                                           None, length=4)[0]), x, w)
     assert any(getattr(r, "shape", ()) == (4, 1, 16, 16, 8) for r in jax.tree_util.tree_leaves(vjp_w))
+
+
+# bfloat16: every kernel `forward_conv` picks (1x1 product, per-tap products, Winograd whole and in bands, XLA)
+# and its hand-written gradients, against float32 autodiff of the plain convolution on the same rounded inputs.
+BF16_CASES = [  # (x shape, kernel size, cout, padding, the path forward_conv takes)
+    ((1, 6, 7, 40), 1, 24, 0, "1x1 product"),
+    ((1, 20, 30, 64), 3, 32, 1, "per-tap (<= 1024 positions)"),
+    ((1, 36, 60, 64), 3, 16, 1, "winograd whole"),
+    ((1, 66, 70, 64), 3, 8, 1, "winograd bands"),
+    ((1, 9, 10, 128), 5, 6, 2, "per-tap, 5x5"),
+    ((1, 9, 10, 16), 3, 6, 1, "xla (narrow)"),
+]
+
+
+@pytest.mark.parametrize("shape,k,cout,padding,path", BF16_CASES)
+def test_bfloat16_paths_forward_and_gradients(shape, k, cout, padding, path):
+    x, w = _inputs(shape, k, cout, seed=10)
+    x, w = x.astype(jnp.bfloat16), w.astype(jnp.bfloat16)
+    x32, w32 = x.astype(jnp.float32), w.astype(jnp.float32)
+    y = conv_vjp.conv2d(x, w, 1, padding)
+    ref = _plain(x32, w32, 1, padding)
+    assert y.dtype == jnp.bfloat16 and y.shape == ref.shape
+    scale = float(jnp.max(jnp.abs(ref)))
+    np.testing.assert_allclose(np.asarray(y, np.float32), np.asarray(ref), atol=2e-2 * scale)
+
+    g = jnp.asarray(np.random.default_rng(11).standard_normal(ref.shape).astype(np.float32))
+    gx, gw = jax.jit(jax.grad(lambda x, w: jnp.sum(conv_vjp.conv2d(x, w, 1, padding).astype(jnp.float32) * g),
+                              argnums=(0, 1)))(x, w)
+    rx, rw = jax.grad(lambda x, w: jnp.sum(_plain(x, w, 1, padding) * g), argnums=(0, 1))(x32, w32)
+    assert gx.dtype == jnp.bfloat16 and gw.dtype == jnp.bfloat16
+    for ours, want in ((gx, rx), (gw, rw)):
+        np.testing.assert_allclose(np.asarray(ours, np.float32), np.asarray(want),
+                                   atol=2e-2 * float(jnp.max(jnp.abs(want))))
+
+
+def test_bfloat16_gradients_equal_autodiff_of_the_same_forward():
+    """The custom backward of the Winograd path equals JAX's own differentiation of `forward_conv` (the
+    same arithmetic), well inside bfloat16's rounding."""
+    x, w = _inputs((1, 36, 60, 64), 3, 16, seed=12)
+    x, w = x.astype(jnp.bfloat16), w.astype(jnp.bfloat16)
+    loss = lambda f: (lambda x, w: jnp.sum(jnp.sin(f(x, w, 1, 1).astype(jnp.float32))))
+    ours = jax.jit(jax.grad(loss(conv_vjp.conv2d), argnums=(0, 1)))(x, w)
+    auto = jax.jit(jax.grad(loss(conv_vjp.forward_conv), argnums=(0, 1)))(x, w)
+    for a, b in zip(ours, auto):
+        b = np.asarray(b, np.float32)
+        np.testing.assert_allclose(np.asarray(a, np.float32), b, atol=2e-2 * np.abs(b).max())

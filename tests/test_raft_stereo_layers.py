@@ -88,3 +88,23 @@ def test_instance_norm_statistics():
     y = np.asarray(instance_norm(x))
     np.testing.assert_allclose(y.mean(axis=(1, 2)), 0.0, atol=1e-5)
     np.testing.assert_allclose(y.var(axis=(1, 2)), 1.0, atol=1e-3)
+
+
+def test_encoder_per_sample_equals_the_batched_encoder():
+    """`BasicEncoder(per_sample=True)` (a scan over the images) has the same parameters and, with instance norm
+    and running-statistics batch norm, the same output as the encoder run on the whole batch."""
+    import jax
+
+    from rgbnir_jax.models.encoders import BasicEncoder
+
+    x = jnp.asarray(np.random.default_rng(1).uniform(-1, 1, (3, 32, 48, 3)).astype(np.float32))
+    for norm in ("instance", "batch"):
+        batched = BasicEncoder(output_dim=32, norm_fn=norm, downsample=2, per_sample=False)
+        scanned = BasicEncoder(output_dim=32, norm_fn=norm, downsample=2, per_sample=True)
+        variables = batched.init(jax.random.PRNGKey(0), x)
+        assert (jax.tree_util.tree_structure(scanned.init(jax.random.PRNGKey(0), x))
+                == jax.tree_util.tree_structure(variables))
+        a, b = np.asarray(batched.apply(variables, x)), np.asarray(scanned.apply(variables, x))
+        np.testing.assert_allclose(b, a, atol=1e-5 * np.abs(a).max())
+        single = np.asarray(batched.apply(variables, x[1:2]))  # and each image alone gives its row
+        np.testing.assert_allclose(b[1:2], single, atol=1e-5 * np.abs(a).max())

@@ -1,41 +1,42 @@
 """Training benchmarks: jitted train steps built the way `training/loop.py` builds them.
 
 Cases.  `configs/feature_fusion.py` gives the main task (bAFF fusion, schedule fusion,nir, hidden 128x3,
-n_downsample 2, 3 GRU levels, its losses: dense sequence + LiDAR + photometric), the optimiser with its frozen
-parts (`fnet/`, `update_block/`, so only the fusion, `conv_pyramid`, `cnet` and `context_zqr_convs` train)
-and the state donated to the step.  Batch 1, fresh weights (no checkpoint), a synthetic batch: random RGB /
-NIR pairs, a random dense disparity, all valid, no LiDAR samples; float32, as the release runs on a CPU
-(its `torch.cuda.amp.autocast` does nothing there).  Two sizes: 160 x 352 with 4 iterations and 320 x 720
-with 12 (24 GRU updates, every one upsampled into the loss; the recipe itself trains with 7), each as a full
-`train_step` row and a `forward` row (the loss alone, no gradient).  Also the RAFT-Stereo fine-tuning step
-(`configs/raft_stereo.py`) and the image-fusion step (`configs/image_fusion.py`, HSVNet through a frozen
-RAFT-Stereo) at 160 x 352, 4 iterations.  `quick=True`: 64 x 96 and 2 iterations.
+n_downsample 2, 3 GRU levels), the optimiser with its frozen parts (`fnet/`, `update_block/`, so only the
+fusion, `conv_pyramid`, `cnet` and `context_zqr_convs` train) and the state donated to the step; the loss is
+the one the release's step takes (the dense sequence loss alone: the recipe's LiDAR and photometric terms
+are off).  Batch 1, fresh weights (no checkpoint), a synthetic batch: random RGB / NIR pairs, a random dense
+disparity, all valid.  Two sizes: 160 x 352 with 4 iterations and 320 x 720 with 12 (24 GRU updates, every
+one upsampled into the loss; the recipe itself trains with 7), each as full `train_step` rows in float32 and
+in bfloat16 (the recipe's dtype: bfloat16 compute, float32 parameters, optimiser and losses) and a float32
+`forward` row (the loss alone, no gradient).  Also the RAFT-Stereo fine-tuning step (`configs/raft_stereo.py`)
+and the image-fusion step (`configs/image_fusion.py`, HSVNet through a frozen RAFT-Stereo) at 160 x 352,
+4 iterations, in both dtypes.  `quick=True`: 64 x 96 and 2 iterations.  With `RGBNIR_RELEASE_SRC` set to a
+clone of the authors' release, a `release_train_step_*` row (`rgbnir_jax.bench.release`) runs before ours.
 
 The state is donated, so the timed callable keeps it: each call feeds the state the previous call returned
 (`_Stepper`); compilation goes through `lower(...).compile()` as `run_case` expects, so it is timed apart,
 and the compiler's freed heap is handed back afterwards as the trainer does (`training/memory.py`).  XLA's
 cost analysis counts the refinement loop's body once, so GFLOP/s is a lower bound.
 
-Where the time goes (issue 11; jax.profiler trace of the 160 x 352 / 4-iteration feature-fusion step, per-HLO-op
-times summed over both threads and mapped to model paths through the ops' metadata; 2-core Intel Xeon
-(Sapphire Rapids, AVX-512 + AMX), XLA CPU with YNNPACK):
+Where the time goes (issue 11; jax.profiler traces, per-HLO-op times summed over both threads and mapped to
+model paths through the ops' metadata; 2-core Intel Xeon (Sapphire Rapids, AVX-512 + AMX), XLA CPU with
+YNNPACK):
 
-  before (7.5 s a step; the forward alone 1.9 s):
-    56 %  the refinement loop's input-gradient convolutions: JAX transposes a convolution into one with the
-          kernel relabelled (`dim_labels=b01f_01oi->b01f`); inside the scan XLA runs those on its generic Eigen
-          path at 3-8x the cost of the forward convolution (at top level it re-lays the kernel out and uses
-          YNNPACK) -- gru08 28 %, flow and mask heads 19 %, gru16 7 %, motion encoder 2 %
-    44 %  everything else: the loop's forward, the encoders, the top-level backward (YNNPACK convolutions)
-  after (`rgbnir_jax.models.conv_vjp`: the input gradient as a forward convolution with the flipped, transposed
-  kernel; the step differentiating only through trainable parameters; 3.3-3.6 s a step on a quiet machine):
-    40 %  encoders' forward at the top level, of which the frozen `fnet` at full resolution (batch 4: RGB and
-          NIR, left and right) ~25 %: layer1 ~9 %, layer2 ~5 %, conv1 ~3 %
-    27 %  loop backward: gru08 input gradients 9.4 %, flow head 3.6 %, mask head 3.5 %, gru16 2.5 %, convex
-          upsampling's backward 2.5 %, gradient accumulation of the context (cz, cr, cq) ~1 %
-    24 %  loop forward: gru08 8.5 %, flow head 3.3 %, mask head 3.2 %, gru16 2.9 %, motion encoder 1.8 %
-     9 %  top-level backward (fusion, conv_pyramid, context network: weight and input gradients) and AdamW
-  Convolutions and matrix products (YNNPACK fusions) are 79 % of the op time; no single elementwise fusion
-  exceeds 2.5 %.  The correlation lookup's backward is under 1 %.
+  float32, before `rgbnir_jax.models.conv_vjp` (160 x 352 / 4 iterations, 7.5 s a step): 56 % the refinement
+    loop's input-gradient convolutions, which JAX writes as transposed convolutions that XLA runs on its
+    generic Eigen path inside a scan (3-8x the forward's cost).
+  float32 now (160 x 352 / 4, 2.9 s): 35 % the encoders' forward (the frozen `fnet` at full resolution,
+    batch 4, ~25 %), 26 % the loop's backward (gru08 input gradients 9 %), 23 % the loop's forward (gru08
+    8.5 %), 10 % the top-level backward; XLA's float32 convolutions run at ~200 GFLOP/s where PyTorch's
+    oneDNN reaches ~300, the whole gap to the release.
+  bfloat16 now (320 x 720 / 4 iterations, 11.0 s): 38 % the encoders' forward (the frozen `fnet` 3.8 s, of
+    which its full-resolution 64-channel layer1 1.7 s: XLA's float32 convolution, faster there than any
+    bfloat16 kernel), 32 % the loop (gru08 13 %, flow and mask heads 7 %, convex upsampling's backward 2 %),
+    9 % the top-level backward, 19 % unnamed elementwise and loop bookkeeping (the fusion's adaptive pooling
+    ~2 %).  Fixed on the way: XLA's CPU backend stacked every bfloat16 residual of the scanned loop through
+    a float32 copy of the whole stack per iteration (now kept as float32 / integer bits, `models.update`);
+    the softmax of the convex upsampling ran its backward reductions as slow kernels (0.6 s -> 0.26 s,
+    now written out over the 9 neighbours, `models.upsample`).
 """
 
 from __future__ import annotations
@@ -47,6 +48,7 @@ import jax
 import numpy as np
 
 from rgbnir_jax.bench.common import Case
+from rgbnir_jax.bench.release import release_source, release_step_setup
 from rgbnir_jax.training import sharding
 from rgbnir_jax.training.config import procedural_source, validate
 from rgbnir_jax.training.loop import build_training
@@ -63,11 +65,15 @@ def _base_config(name: str = "feature_fusion"):
     return module.get_config()
 
 
-def _config(h: int, w: int, iters: int | None, name: str = "feature_fusion"):
+def _config(h: int, w: int, iters: int | None, name: str = "feature_fusion", dtype: str = "float32"):
     """configs/<name>.py at batch 1 on an (h, w) crop, on procedural data (no dataset folders needed), fresh
-    weights (timing does not depend on their values)."""
+    weights (timing does not depend on their values), in `dtype`.  The feature-fusion step takes the loss the
+    release's step takes (the sequence loss alone; the recipe adds its LiDAR and photometric terms)."""
     cfg = _base_config(name)
-    cfg.compute_dtype = "float32"  # as the release runs on a CPU: its autocast is CUDA's, a no-op here
+    cfg.compute_dtype = dtype
+    if name == "feature_fusion":
+        cfg.loss.lidar_weight = 0.0
+        cfg.loss.photometric_weight = 0.0
     cfg.allow_random_init = True
     cfg.batch_size = 1
     cfg.data.crop = (h, w)
@@ -132,9 +138,10 @@ class _Stepper:
         return self.state, metrics
 
 
-def _setup(h: int, w: int, iters: int | None, name: str = "feature_fusion", *, forward_only: bool = False):
+def _setup(h: int, w: int, iters: int | None, name: str = "feature_fusion", *, dtype: str = "float32",
+           forward_only: bool = False):
     def setup():
-        setup = build_training(_config(h, w, iters, name))  # exactly as train.py builds it
+        setup = build_training(_config(h, w, iters, name, dtype))  # exactly as train.py builds it
         step_fn, state, split = setup.step_fn, setup.state, setup.batch_sharding
         batch = sharding.global_batch(_batch(h, w), split)
         if forward_only:  # the loss alone (no gradient), same task, parameters and batch
@@ -148,16 +155,23 @@ def _setup(h: int, w: int, iters: int | None, name: str = "feature_fusion", *, f
 
 def benchmarks(*, quick: bool) -> list[Case]:
     sizes = [(64, 96, 2)] if quick else [(160, 352, 4), (320, 720, 12)]  # issue 11's two cases
+    release = None if quick else release_source()
     cases = []
     note = "jit(train_step), state donated and threaded; fresh weights, synthetic batch"
+    repeats = 1 if quick else 3
     for h, w, iters in sizes:
-        label = iters
-        for kind, forward_only in (("train_step", False), ("forward", True)):
-            cases.append(Case(f"{kind}_feature_fusion_b1_{h}x{w}_{label}it",
-                              _setup(h, w, iters, forward_only=forward_only), repeats=1 if quick else 3,
-                              units="samples", note="loss only, no gradient" if forward_only else note))
+        tag = f"b1_{h}x{w}_{iters}it"
+        if release is not None:
+            cases.append(Case(f"release_train_step_feature_fusion_{tag}", release_step_setup(release, h, w, iters),
+                              repeats=repeats, units="samples", note="the authors' PyTorch release, float32"))
+        for dtype in ("float32", "bfloat16"):
+            cases.append(Case(f"train_step_feature_fusion_{dtype}_{tag}", _setup(h, w, iters, dtype=dtype),
+                              repeats=repeats, units="samples", note=note))
+        cases.append(Case(f"forward_feature_fusion_float32_{tag}", _setup(h, w, iters, forward_only=True),
+                          repeats=repeats, units="samples", note="loss only, no gradient"))
     h, w, iters = sizes[0]
     for name in ("raft_stereo", "image_fusion"):
-        cases.append(Case(f"train_step_{name}_b1_{h}x{w}_{iters}it", _setup(h, w, iters, name),
-                          repeats=1 if quick else 3, units="samples", note=note))
+        for dtype in ("float32", "bfloat16"):
+            cases.append(Case(f"train_step_{name}_{dtype}_b1_{h}x{w}_{iters}it", _setup(h, w, iters, name, dtype=dtype),
+                              repeats=repeats, units="samples", note=note))
     return cases

@@ -1,14 +1,18 @@
-"""A 2-D convolution (NHWC, HWIO, symmetric zero padding) whose backward runs as fast forward kernels.
+"""A 2-D convolution (NHWC, HWIO, symmetric zero padding): the fastest kernel forward, fast kernels backward.
 
 `conv2d(x, kernel, stride, padding)` computes `lax.conv_general_dilated(x, kernel, (stride, stride),
-((padding, padding), (padding, padding)), dimension_numbers=("NHWC", "HWIO", "NHWC"))` exactly (it *is* that
-call in the forward pass); only its gradients are written by hand, for stride 1 and 0 <= padding <= k - 1:
+((padding, padding), (padding, padding)), dimension_numbers=("NHWC", "HWIO", "NHWC"))`.  Its forward is
+`forward_conv`: exactly that call in float32; in bfloat16 a choice of matrix-product formulations (one
+product for 1x1, Winograd F(2x2, 3x3), per-tap products), since XLA's CPU backend multiplies bfloat16
+matrices 4-5x faster than float32 ones on AMX machines but convolves bfloat16 no faster than float32.  Its
+gradients are written by hand, for stride 1 and 0 <= padding <= k - 1, so that they run through the same
+fast kernels and JAX never differentiates the formulations themselves:
 
-  input gradient   dx = conv(g, flip_hw(kernel)^T_io, padding k - 1 - padding): again an NHWC x HWIO
-                   convolution, the layout XLA's CPU backend hands to its fast (YNNPACK) kernels.
+  input gradient   dx = forward_conv(g, flip_hw(kernel)^T_io, padding k - 1 - padding): again an NHWC x HWIO
+                   stride-1 convolution (in float32 the layout XLA hands to its fast YNNPACK kernels).
   weight gradient  dW[dy, dx] = xpad[:, dy:dy + ho, dx:dx + wo]^T @ g over all N * ho * wo positions, one
-                   matrix product per kernel tap (k * k products of (Cin, P) x (P, Cout)), for kernels up to
-                   3x3 with Cin >= 96; XLA's own weight gradient otherwise.
+                   matrix product per kernel tap (k * k products of (Cin, P) x (P, Cout)) accumulated in
+                   float32, for 1x1 kernels and for kernels up to 3x3 with Cin >= 96; XLA's own otherwise.
 
 Why: JAX transposes a convolution into another convolution with the kernel flipped and its I/O dimensions
 relabelled (`dim_labels=b01f_01oi->b01f`).  At top level XLA's layout assignment turns that back into an
@@ -17,10 +21,12 @@ layout is fixed by the loop and the convolution falls to XLA's generic Eigen pat
 forward convolution of the same size (see `rgbnir_jax/bench/training.py`).  Materialising the flipped,
 transposed kernel in HWIO makes the input gradient a plain forward convolution.  XLA's own weight gradient
 (a convolution with the batch and feature dimensions swapped) runs on the generic path everywhere; the
-per-tap products are 1.5-3x faster from 96 input channels up, slower below (80 x 180, 2-core Xeon:
-128 -> 128 3x3 XLA 244 ms, per tap 90 ms; 64 -> 64 35 vs 72 ms; 2 -> 64 7x7 9 vs 9 ms).  Frozen kernels' weight gradients are dead code XLA removes.
+per-tap products are 1.5-3x faster from 96 input channels up, slower below for 3x3 (80 x 180, 2-core Xeon:
+128 -> 128 3x3 XLA 244 ms, per tap 90 ms; 64 -> 64 35 vs 72 ms; 2 -> 64 7x7 9 vs 9 ms), and a 1x1 kernel's is
+one product (64 -> 256 at 2 x 40 x 88: XLA 16 ms, product 3 ms).  Frozen kernels' weight gradients are dead
+code XLA removes.
 
-Other strides and paddings use JAX's own transpose rules (`jax.vjp` of the plain convolution).
+Other strides and paddings use JAX's own transpose rules (`jax.vjp` of XLA's convolution).
 """
 
 from __future__ import annotations
@@ -30,13 +36,60 @@ import functools
 import jax
 import jax.numpy as jnp
 
+from rgbnir_jax.models.winograd import winograd_conv3x3
+
 _DN = ("NHWC", "HWIO", "NHWC")
 PER_TAP_MIN_CIN = 96  # narrower inputs (and kernels over 3x3): XLA's weight gradient was as fast or faster
+SHIFTED_MAX_POSITIONS = 1024  # bfloat16 3x3: per-tap products up to this many output positions, then Winograd
+WINOGRAD_WHOLE_MAX_POSITIONS = 4096  # bfloat16 Winograd in one pass up to here, over bands of tile rows above
+XLA_FLOAT32_MIN_POSITIONS = 65536  # bfloat16 inputs of <= 64 channels over more positions: XLA's float32 conv
 
 
-def _conv(x: jax.Array, kernel: jax.Array, stride: int, padding: int) -> jax.Array:
+def _xla_conv(x: jax.Array, kernel: jax.Array, stride: int, padding: int) -> jax.Array:
     return jax.lax.conv_general_dilated(x, kernel, (stride, stride), ((padding, padding), (padding, padding)),
                                         dimension_numbers=_DN)
+
+
+def _shifted_products(x: jax.Array, kernel: jax.Array, padding: int) -> jax.Array:
+    """Stride-1 convolution as one (P, Cin) x (Cin, Cout) product per kernel tap, accumulated in float32."""
+    kh, kw = kernel.shape[:2]
+    h, w = x.shape[1:3]
+    xp = jnp.pad(x, ((0, 0), (padding, padding), (padding, padding), (0, 0))) if padding else x
+    ho, wo = h + 2 * padding - kh + 1, w + 2 * padding - kw + 1
+    y = None
+    for dy in range(kh):
+        for dx in range(kw):
+            tap = jnp.einsum("nhwc,co->nhwo", xp[:, dy:dy + ho, dx:dx + wo], kernel[dy, dx],
+                             preferred_element_type=jnp.float32)
+            y = tap if y is None else y + tap
+    return y.astype(x.dtype)
+
+
+def forward_conv(x: jax.Array, kernel: jax.Array, stride: int, padding: int) -> jax.Array:
+    """The convolution itself, in x.dtype (the kernel already cast to it), by the fastest kernel for its case.
+
+    Float32: XLA's convolution.  Bfloat16, where XLA's CPU backend multiplies matrices several times faster
+    than it convolves (with AMX, bfloat16 products run 4-5x faster than float32 ones), stride-1 convolutions
+    as matrix products accumulated in float32: 1x1 ones as one product, 3x3 ones from 64 channels by
+    Winograd F(2x2, 3x3) (`rgbnir_jax.models.winograd`, 2.25x fewer multiplies; over bands of 4 tile rows
+    above 4096 output positions, whose transformed tiles would leave the cache) or, up to 1024 positions,
+    as one product per tap; other wide ones per tap too.  Narrow (<= 64 channels) inputs over more than 65536
+    positions (the encoders' full-resolution layers) are memory-bound: there XLA's float32 convolution was
+    1.2-1.5x faster than any bfloat16 one.  Timings: rgbnir_jax/bench/conv_kernels.py.
+    """
+    kh, kw, cin, _ = kernel.shape
+    if x.dtype == jnp.bfloat16 and stride == 1:
+        positions = x.shape[0] * (x.shape[1] + 2 * padding - kh + 1) * (x.shape[2] + 2 * padding - kw + 1)
+        if kh == kw == 1 and padding == 0:
+            return jnp.einsum("nhwc,co->nhwo", x, kernel[0, 0], preferred_element_type=jnp.float32).astype(x.dtype)
+        if cin <= 64 and positions > XLA_FLOAT32_MIN_POSITIONS:  # memory-bound: XLA's float32 kernel is faster
+            return _xla_conv(x.astype(jnp.float32), kernel.astype(jnp.float32), 1, padding).astype(x.dtype)
+        if kh == kw == 3 and padding == 1 and cin >= 64 and positions > SHIFTED_MAX_POSITIONS:
+            band = None if positions <= WINOGRAD_WHOLE_MAX_POSITIONS else 4
+            return winograd_conv3x3(x, kernel, None, tile=2, band=band)
+        if cin >= 64 and kh * kw > 1:
+            return _shifted_products(x, kernel, padding)
+    return _xla_conv(x, kernel, stride, padding)
 
 
 def _custom_ok(kernel_shape, stride: int, padding: int) -> bool:
@@ -48,7 +101,7 @@ def input_grad(g: jax.Array, kernel: jax.Array, padding: int) -> jax.Array:
     """Gradient of a stride-1 `conv2d(x, kernel, 1, padding)` w.r.t. x, for the output cotangent g (N, ho, wo, Cout)."""
     k = kernel.shape[0]
     flipped = jnp.swapaxes(jnp.flip(kernel, (0, 1)), 2, 3)  # (k, k, Cout, Cin)
-    return _conv(g, flipped.astype(g.dtype), 1, k - 1 - padding)
+    return forward_conv(g, flipped.astype(g.dtype), 1, k - 1 - padding)
 
 
 def weight_grad(x: jax.Array, g: jax.Array, kernel_size: int, padding: int) -> jax.Array:
@@ -71,7 +124,7 @@ def weight_grad(x: jax.Array, g: jax.Array, kernel_size: int, padding: int) -> j
 @functools.partial(jax.custom_vjp, nondiff_argnums=(2, 3))
 def conv2d(x: jax.Array, kernel: jax.Array, stride: int = 1, padding: int = 0) -> jax.Array:
     """(N, H, W, Cin) x (k, k, Cin, Cout) -> (N, ho, wo, Cout) convolution, in the inputs' dtype (they must agree)."""
-    return _conv(x, kernel, stride, padding)
+    return forward_conv(x, kernel, stride, padding)
 
 
 def _fwd(x, kernel, stride, padding):
@@ -79,7 +132,7 @@ def _fwd(x, kernel, stride, padding):
     # reads it: the weight gradient, or JAX's input gradient for strides other than 1.  With the update block
     # frozen, the refinement loop stores none of its convolutions' inputs.
     x_needed = kernel.perturbed or (x.perturbed and not _custom_ok(kernel.value.shape, stride, padding))
-    y = _conv(x.value, kernel.value, stride, padding)
+    y = forward_conv(x.value, kernel.value, stride, padding)
     return y, (x.value if x_needed else None, kernel.value)
 
 
@@ -91,15 +144,15 @@ def _bwd(stride, padding, residuals, g):
     if _custom_ok(kernel.shape, stride, padding):
         dx = input_grad(g, kernel, padding)  # computed even when x is not perturbed: then it is dead code
     elif x is not None:
-        dx = jax.vjp(lambda a: _conv(a, kernel, stride, padding), x)[1](g)[0]
+        dx = jax.vjp(lambda a: _xla_conv(a, kernel, stride, padding), x)[1](g)[0]
     else:  # x not perturbed (it would have been kept)
         dx = None
     if x is None:  # the kernel is not perturbed
         dw = None
-    elif _custom_ok(kernel.shape, stride, padding) and k <= 3 and x.shape[-1] >= PER_TAP_MIN_CIN:
+    elif _custom_ok(kernel.shape, stride, padding) and (k == 1 or (k <= 3 and x.shape[-1] >= PER_TAP_MIN_CIN)):
         dw = weight_grad(x, g, k, padding).astype(kernel.dtype)
     else:
-        dw = jax.vjp(lambda b: _conv(x, b, stride, padding), kernel)[1](g)[0]
+        dw = jax.vjp(lambda b: _xla_conv(x, b, stride, padding), kernel)[1](g)[0]
     if dx is not None:
         dx = dx.astype(g.dtype if x is None else x.dtype)
     return dx, dw

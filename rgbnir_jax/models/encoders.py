@@ -71,18 +71,33 @@ def context_levels(x: jax.Array, *, output_dim: Sequence[Sequence[int]], num_lay
 
 
 class BasicEncoder(nn.Module):
-    """The matching-feature encoder `fnet`: trunk then conv1x1 128 -> `output_dim`."""
+    """The matching-feature encoder `fnet`: trunk then conv1x1 128 -> `output_dim`.
+
+    `per_sample` runs it one image at a time (a `nn.scan` over the batch, parameters shared): the same
+    result, since instance norm and running-statistics batch norm treat every image alone, but the
+    full-resolution activations of one image at a time instead of the whole batch's (the feature-fusion
+    model encodes 4 N images: the working set of its training step falls by ~0.4 GB at 160 x 352).  Batch
+    norm on batch statistics (`train` with norm_fn 'batch') always sees the whole batch.
+    """
 
     output_dim: int = 128
     norm_fn: str = "batch"
     downsample: int = 3
     train: bool = False
     dtype: Any = jnp.float32
+    per_sample: bool = True
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
-        y = trunk(x, norm_fn=self.norm_fn, downsample=self.downsample, train=self.train, dtype=self.dtype)
-        return conv2d(self.output_dim, 1, dtype=self.dtype, init=ENCODER_INIT, name="conv2")(y)
+        def features(x):
+            y = trunk(x, norm_fn=self.norm_fn, downsample=self.downsample, train=self.train, dtype=self.dtype)
+            return conv2d(self.output_dim, 1, dtype=self.dtype, init=ENCODER_INIT, name="conv2")(y)
+
+        if self.per_sample and x.shape[0] > 1 and not (self.train and self.norm_fn == "batch"):
+            body = lambda module, carry, image: (carry, features(image[None])[0])
+            _, y = nn.scan(body, variable_broadcast=True, split_rngs={"params": False})(self, None, x)
+            return y
+        return features(x)
 
 
 class MultiBasicEncoder(nn.Module):

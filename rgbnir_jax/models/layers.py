@@ -14,7 +14,6 @@ import jax.numpy as jnp
 
 from rgbnir_jax.models import conv_vjp
 from rgbnir_jax.models.init import declared
-from rgbnir_jax.models.winograd import winograd_conv3x3
 
 Dtype = Any
 
@@ -23,28 +22,11 @@ def conv_nhwc(x: jax.Array, kernel: jax.Array, bias: jax.Array | None, *, stride
               padding: int = 0) -> jax.Array:
     """2-D convolution of (N, H, W, C) by an HWIO kernel with symmetric zero padding, in `x.dtype`.
 
-    In bfloat16, XLA's CPU backend multiplies matrices several times faster than it convolves, so wide
-    stride-1 convolutions run as matrix products accumulated in float32: 3x3 ones by Winograd F(2x2, 3x3)
-    (`rgbnir_jax.models.winograd`, 2.25x fewer multiplies), other sizes as one product per kernel tap.
-    Float32 keeps XLA's convolution, which was as fast or faster here (rgbnir_jax/bench/conv_kernels.py).
+    `rgbnir_jax.models.conv_vjp.conv2d`: the fastest kernel for the dtype and shape (XLA's convolution in
+    float32; Winograd or per-tap matrix products for wide bfloat16 ones), with hand-written gradients that
+    run as forward convolutions.
     """
-    kh, kw, cin, _ = kernel.shape
-    if x.dtype == jnp.bfloat16 and stride == 1 and kh == kw == 3 and padding == 1 and cin >= 64:
-        return winograd_conv3x3(x, kernel, bias, tile=2, band=4)
-    kernel = kernel.astype(x.dtype)
-    if x.dtype == jnp.bfloat16 and stride == 1 and cin >= 128 and kh * kw > 1:
-        n, h, w, _ = x.shape
-        xp = jnp.pad(x, ((0, 0), (padding, padding), (padding, padding), (0, 0)))
-        ho, wo = h + 2 * padding - kh + 1, w + 2 * padding - kw + 1
-        y = None
-        for dy in range(kh):
-            for dx in range(kw):
-                tap = jnp.einsum("nhwc,co->nhwo", xp[:, dy:dy + ho, dx:dx + wo], kernel[dy, dx],
-                                 preferred_element_type=jnp.float32)
-                y = tap if y is None else y + tap
-        y = y.astype(x.dtype)
-    else:
-        y = conv_vjp.conv2d(x, kernel, stride, padding)  # XLA's convolution, with a faster backward
+    y = conv_vjp.conv2d(x, kernel.astype(x.dtype), stride, padding)
     return y if bias is None else y + bias.astype(x.dtype)
 
 

@@ -42,8 +42,10 @@ class Encoding(NamedTuple):
 
 
 def context_state(levels, context_zqr_convs) -> tuple[list, list]:
-    """(net, inp) from the context heads: tanh of the hidden heads, `context_zqr_convs` of relu(context)."""
-    return [jnp.tanh(level[0]) for level in levels], context_zqr_convs([nn.relu(level[1]) for level in levels])
+    """(net, inp) from the context heads: tanh of the hidden heads (float32, as the GRUs keep them: see
+    `rgbnir_jax.models.update.ConvGRU`), `context_zqr_convs` of relu(context)."""
+    net = [jnp.tanh(level[0].astype(jnp.float32)) for level in levels]
+    return net, context_zqr_convs([nn.relu(level[1]) for level in levels])
 
 
 def gru_update(module, net, inp, corr, flow):

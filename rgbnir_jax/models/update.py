@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from typing import Any, Sequence
 
 import flax.linen as nn
@@ -33,9 +34,82 @@ def _conv(x, kernel, bias):
     return conv_nhwc(x, kernel, bias, padding=kernel.shape[0] // 2)
 
 
+def _keep(x, dtype):
+    """A residual as stored for the backward: bfloat16 as its uint16 bits (XLA's CPU backend stacks a scan's
+    bfloat16 residuals through a float32 copy of the whole stack every iteration; integers it stacks in place)."""
+    return jax.lax.bitcast_convert_type(x.astype(jnp.bfloat16), jnp.uint16) if dtype == jnp.bfloat16 else x
+
+
+def _unkeep(x):
+    return jax.lax.bitcast_convert_type(x, jnp.bfloat16).astype(jnp.float32) if x.dtype == jnp.uint16 else x
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(4,))
+def gru_gates(zr, cz, cr, h, keep_dtype):
+    """z = sigmoid(zr[..., :C] + cz), r = sigmoid(zr[..., C:] + cr); returns (z, r * h), float32.
+
+    Hand-written gradient keeping z, r, h (in `keep_dtype`: float32, or bfloat16 for bfloat16 models)."""
+    c = h.shape[-1]
+    z = jax.nn.sigmoid(zr[..., :c].astype(jnp.float32) + cz.astype(jnp.float32))
+    r = jax.nn.sigmoid(zr[..., c:].astype(jnp.float32) + cr.astype(jnp.float32))
+    return z, r * h.astype(jnp.float32)
+
+
+def _gates_fwd(zr, cz, cr, h, keep_dtype):
+    z, rh = gru_gates(zr, cz, cr, h, keep_dtype)
+    c = h.shape[-1]
+    r = jax.nn.sigmoid(zr[..., c:].astype(jnp.float32) + cr.astype(jnp.float32))
+    dtypes = tuple(jnp.zeros((0,), a.dtype) for a in (zr, cz, cr, h))  # the cotangents' dtypes
+    return (z, rh), (_keep(z, keep_dtype), _keep(r, keep_dtype), _keep(h, keep_dtype), dtypes)
+
+
+def _gates_bwd(keep_dtype, res, g):
+    z, r, h, (zr_t, cz_t, cr_t, h_t) = res
+    z, r, h = _unkeep(z), _unkeep(r), _unkeep(h)
+    gz, grh = g
+    dz = gz * z * (1 - z)
+    dr = grh * h * r * (1 - r)
+    return (jnp.concatenate([dz, dr], axis=-1).astype(zr_t.dtype), dz.astype(cz_t.dtype), dr.astype(cr_t.dtype),
+            (grh * r).astype(h_t.dtype))
+
+
+gru_gates.defvjp(_gates_fwd, _gates_bwd)
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(4,))
+def gru_blend(q_pre, cq, h, z, keep_dtype):
+    """h' = (1 - z) h + z tanh(q_pre + cq), float32; hand-written gradient keeping q, h, z (in `keep_dtype`)."""
+    q = jnp.tanh(q_pre.astype(jnp.float32) + cq.astype(jnp.float32))
+    return (1 - z) * h.astype(jnp.float32) + z * q
+
+
+def _blend_fwd(q_pre, cq, h, z, keep_dtype):
+    q = jnp.tanh(q_pre.astype(jnp.float32) + cq.astype(jnp.float32))
+    out = (1 - z) * h.astype(jnp.float32) + z * q
+    dtypes = tuple(jnp.zeros((0,), a.dtype) for a in (q_pre, cq, h, z))
+    return out, (_keep(q, keep_dtype), _keep(h, keep_dtype), _keep(z, keep_dtype), dtypes)
+
+
+def _blend_bwd(keep_dtype, res, g):
+    q, h, z, (q_t, cq_t, h_t, z_t) = res
+    q, h, z = _unkeep(q), _unkeep(h), _unkeep(z)
+    dq = g * z * (1 - q * q)
+    return dq.astype(q_t.dtype), dq.astype(cq_t.dtype), (g * (1 - z)).astype(h_t.dtype), (g * (q - h)).astype(z_t.dtype)
+
+
+gru_blend.defvjp(_blend_fwd, _blend_bwd)
+
+
 class ConvGRU(nn.Module):
     """`z = sig(convz[h, x] + cz); r = sig(convr[h, x] + cr); q = tanh(convq[r h, x] + cq)`;
-    `h' = (1 - z) h + z q`.  convz and convr run as one convolution (same input)."""
+    `h' = (1 - z) h + z q`.  convz and convr run as one convolution (same input).
+
+    The convolutions run in `dtype`, the gate arithmetic and the returned hidden state in float32 whatever
+    `dtype` is.  The gates' gradients are written by hand (`gru_gates`, `gru_blend`) so that the refinement
+    loop's backward keeps four arrays per GRU (z, r, q, h; autodiff kept eight), in bfloat16 for a bfloat16
+    model, stored as integers: XLA's CPU backend stacks a scan's bfloat16 residuals through a float32 copy
+    of the whole stack at every iteration (its bfloat16 normalisation of dynamic-update-slice).
+    """
 
     hidden_dim: int
     input_dim: int
@@ -43,17 +117,17 @@ class ConvGRU(nn.Module):
 
     @nn.compact
     def __call__(self, h, cz, cr, cq, *x_list):
-        x = jnp.concatenate(x_list, axis=-1) if len(x_list) > 1 else x_list[0]
+        x = jnp.concatenate([v.astype(self.dtype) for v in x_list], axis=-1)
         in_dim = self.hidden_dim + self.input_dim
         kz, bz = ConvWeights(self.hidden_dim, 3, in_dim, name="convz")()
         kr, br = ConvWeights(self.hidden_dim, 3, in_dim, name="convr")()
         kq, bq = ConvWeights(self.hidden_dim, 3, in_dim, name="convq")()
-        hx = jnp.concatenate([h, x], axis=-1)
+        h = h.astype(jnp.float32)
+        hx = jnp.concatenate([h.astype(self.dtype), x], axis=-1)
         zr = _conv(hx, jnp.concatenate([kz, kr], axis=-1), jnp.concatenate([bz, br]))
-        z = jax.nn.sigmoid(zr[..., : self.hidden_dim] + cz)
-        r = jax.nn.sigmoid(zr[..., self.hidden_dim:] + cr)
-        q = jnp.tanh(_conv(jnp.concatenate([r * h, x], axis=-1), kq, bq) + cq)
-        return (1 - z) * h + z * q
+        z, rh = gru_gates(zr, cz, cr, h, self.dtype)
+        q_pre = _conv(jnp.concatenate([rh.astype(self.dtype), x], axis=-1), kq, bq)
+        return gru_blend(q_pre, cq, h, z, self.dtype)
 
 
 class BasicMotionEncoder(nn.Module):
@@ -141,5 +215,5 @@ class BasicMultiUpdateBlock(nn.Module):
         return self.flow_head(net0)[..., 0].astype(jnp.float32)
 
     def upsample_mask(self, net0: jax.Array) -> jax.Array:
-        """(N, h, w, 9 * 4**n_downsample) convex-upsampling logits, scaled by 0.25 like the reference."""
-        return 0.25 * self.mask(net0)
+        """(N, h, w, 9 * 4**n_downsample) float32 convex-upsampling logits, scaled by 0.25 like the reference."""
+        return 0.25 * self.mask(net0).astype(jnp.float32)

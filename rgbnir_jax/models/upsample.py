@@ -51,10 +51,20 @@ def convex_upsample(flow: jax.Array, mask: jax.Array, factor: int) -> jax.Array:
       factor: 2**n_downsample.
     Returns:
       (N, h * factor, w * factor) flow in full-resolution pixels.
+
+    The softmax over the 9 neighbours and the weighted sum are written out over the 9 slices (max, exp,
+    sums of 9 terms): elementwise work that XLA fuses, forward and backward, where the softmax's reductions
+    over a middle axis ran as separate, slow reduce kernels in the backward (0.6 s of an 11 s train step at
+    320 x 720 on the 2-core Xeon).  The max is a stop-gradient shift, which changes no value or gradient.
     """
     n, h, w = flow.shape
-    weights = jax.nn.softmax(mask.astype(jnp.float32).reshape(n, h, w, 9, factor, factor), axis=3)
+    logits = mask.astype(jnp.float32).reshape(n, h, w, 9, factor * factor)
+    parts = [logits[..., k, :] for k in range(9)]
+    top = jax.lax.stop_gradient(functools.reduce(jnp.maximum, parts))
+    exps = [jnp.exp(p - top) for p in parts]
     padded = jnp.pad(factor * flow.astype(jnp.float32), ((0, 0), (1, 1), (1, 1)))
-    patches = jnp.stack([padded[:, dy:dy + h, dx:dx + w] for dy in range(3) for dx in range(3)], axis=-1)
-    up = jnp.einsum("nhwkij,nhwk->nhiwj", weights, patches, precision=jax.lax.Precision.HIGHEST)
+    neighbours = [padded[:, dy:dy + h, dx:dx + w, None] for dy in range(3) for dx in range(3)]
+    total = functools.reduce(jnp.add, exps)
+    up = functools.reduce(jnp.add, [e * v for e, v in zip(exps, neighbours)]) / total  # (N, h, w, f * f)
+    up = up.reshape(n, h, w, factor, factor).transpose(0, 1, 3, 2, 4)
     return up.reshape(n, h * factor, w * factor)

@@ -12,7 +12,6 @@ import subprocess
 import time
 
 import jax
-from tensorboardX import SummaryWriter
 from tqdm import tqdm
 
 __all__ = ["RunLogger", "git_revision"]
@@ -50,6 +49,8 @@ class RunLogger:
             return
         self.workdir.mkdir(parents=True, exist_ok=True)
         self.file = open(self.workdir / "metrics.jsonl", "a")
+        from tensorboardX import SummaryWriter  # here, not at import: it imports torch when torch is installed
+
         self.tb = SummaryWriter(str(self.workdir / "tb"))
         if progress:
             self.bar = tqdm(total=total_steps, initial=start_step, desc="train", unit="step", dynamic_ncols=True)
