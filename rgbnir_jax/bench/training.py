@@ -97,6 +97,7 @@ def _batch(h: int, w: int, seed: int = 0) -> dict[str, np.ndarray]:
         "valid": np.ones((1, h, w), bool),
         "fx": np.full((1,), 700.0, np.float32), "baseline_m": np.full((1,), 0.1, np.float32),
         "lidar": np.zeros((1,), bool),
+        "rgb_left_clean": rgb_left, "rgb_right_clean": np.roll(rgb_left, -8, axis=2),  # the image-fusion target
     }
 
 

@@ -127,6 +127,16 @@ def conv2d(x: jax.Array, kernel: jax.Array, stride: int = 1, padding: int = 0) -
     return forward_conv(x, kernel, stride, padding)
 
 
+def _xla_vjp(x, kernel, g, stride, padding, *, wrt: int):
+    """JAX's own gradient of XLA's convolution w.r.t. x (wrt=0) or the kernel (1), in the argument's dtype;
+    bfloat16 runs in float32 (XLA's bfloat16 transposed convolutions were 10-20x slower)."""
+    f32 = jnp.float32
+    a, b, g32 = x.astype(f32), kernel.astype(f32), g.astype(f32)
+    if wrt == 0:
+        return jax.vjp(lambda v: _xla_conv(v, b, stride, padding), a)[1](g32)[0].astype(x.dtype)
+    return jax.vjp(lambda v: _xla_conv(a, v, stride, padding), b)[1](g32)[0].astype(kernel.dtype)
+
+
 def _fwd(x, kernel, stride, padding):
     # symbolic_zeros: x and kernel arrive as CustomVJPPrimal(value, perturbed).  x is kept only when a gradient
     # reads it: the weight gradient, or JAX's input gradient for strides other than 1.  With the update block
@@ -144,7 +154,7 @@ def _bwd(stride, padding, residuals, g):
     if _custom_ok(kernel.shape, stride, padding):
         dx = input_grad(g, kernel, padding)  # computed even when x is not perturbed: then it is dead code
     elif x is not None:
-        dx = jax.vjp(lambda a: _xla_conv(a, kernel, stride, padding), x)[1](g)[0]
+        dx = _xla_vjp(x, kernel, g, stride, padding, wrt=0)
     else:  # x not perturbed (it would have been kept)
         dx = None
     if x is None:  # the kernel is not perturbed
@@ -152,7 +162,7 @@ def _bwd(stride, padding, residuals, g):
     elif _custom_ok(kernel.shape, stride, padding) and (k == 1 or (k <= 3 and x.shape[-1] >= PER_TAP_MIN_CIN)):
         dw = weight_grad(x, g, k, padding).astype(kernel.dtype)
     else:
-        dw = jax.vjp(lambda b: _xla_conv(x, b, stride, padding), kernel)[1](g)[0]
+        dw = _xla_vjp(x, kernel, g, stride, padding, wrt=1)
     if dx is not None:
         dx = dx.astype(g.dtype if x is None else x.dtype)
     return dx, dw

@@ -75,9 +75,10 @@ class BasicEncoder(nn.Module):
 
     `per_sample` runs it one image at a time (a `nn.scan` over the batch, parameters shared): the same
     result, since instance norm and running-statistics batch norm treat every image alone, but the
-    full-resolution activations of one image at a time instead of the whole batch's (the feature-fusion
-    model encodes 4 N images: the working set of its training step falls by ~0.4 GB at 160 x 352).  Batch
-    norm on batch statistics (`train` with norm_fn 'batch') always sees the whole batch.
+    full-resolution activations of one image at a time instead of the whole batch's.  For a frozen encoder
+    only (the feature-fusion model's `fnet`, which encodes 4 N images): the weight gradients of convolutions
+    inside a loop run on XLA's slow generic path (a 64 x 96 RAFT-Stereo fine-tuning step went from under 1 to
+    9 s).  Batch norm on batch statistics (`train` with norm_fn 'batch') always sees the whole batch.
     """
 
     output_dim: int = 128
@@ -85,7 +86,7 @@ class BasicEncoder(nn.Module):
     downsample: int = 3
     train: bool = False
     dtype: Any = jnp.float32
-    per_sample: bool = True
+    per_sample: bool = False
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:

@@ -46,9 +46,10 @@ class RAFTStereoFusion(nn.Module):
         dims = cfg.hidden_dims
         enc = dict(output_dim=256, norm_fn="instance", downsample=cfg.n_downsample, train=self.train,
                    dtype=self.dtype)
-        self.fnet = BasicEncoder(**enc)
+        # one image at a time: the frozen encoder's full-resolution activations of 1 image, not 4 N
+        self.fnet = BasicEncoder(**enc, per_sample=True)
         if not cfg.shared_fusion:
-            self.fnet_nir = BasicEncoder(**enc)
+            self.fnet_nir = BasicEncoder(**enc, per_sample=True)
         self.fusion = make_fusion(cfg.fusion, 256, stats=self.fusion_stats, views=2, dtype=self.dtype,
                                   module_name=None)
         self.conv_pyramid = ResidualHead(128, self.dtype)
