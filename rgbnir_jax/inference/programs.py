@@ -29,13 +29,17 @@ KINDS = ("raft_stereo", "feature_fusion", "image_fusion")
 CONFIG_TYPES = {"raft_stereo": RAFTStereoConfig, "feature_fusion": FeatureFusionConfig, "image_fusion": type(None)}
 
 
-def build_module(kind: str, config: Any, *, compute_dtype: str = "float32", fusion_stats: str = "batch"):
-    """The flax module of `kind` ("raft_stereo", "feature_fusion", "image_fusion"; the last takes no config)."""
+def build_module(kind: str, config: Any, *, compute_dtype: str = "float32", fusion_stats: str = "batch",
+                 per_image_encoder: bool = False):
+    """The flax module of `kind` ("raft_stereo", "feature_fusion", "image_fusion"; the last takes no config).
+
+    `per_image_encoder`: the feature-fusion model's `fnet` encodes one image at a time (the trainer's choice,
+    for the working set of its frozen encoder; see `rgbnir_jax.models.encoders.BasicEncoder`)."""
     dtype = jnp.dtype(compute_dtype)
     if kind == "raft_stereo":
         return RAFTStereo(config, dtype=dtype)
     if kind == "feature_fusion":
-        return RAFTStereoFusion(config, dtype=dtype, fusion_stats=fusion_stats)
+        return RAFTStereoFusion(config, dtype=dtype, fusion_stats=fusion_stats, per_image_encoder=per_image_encoder)
     return HSVNet(dtype, fusion_stats)
 
 

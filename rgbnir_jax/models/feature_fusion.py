@@ -36,6 +36,7 @@ class RAFTStereoFusion(nn.Module):
     dtype: Any = jnp.float32
     train: bool = False
     fusion_stats: str = "batch"
+    per_image_encoder: bool = False  # `BasicEncoder.per_sample` for fnet (the trainer sets it: less memory)
 
     @property
     def schedule(self) -> tuple[str, ...]:
@@ -46,10 +47,9 @@ class RAFTStereoFusion(nn.Module):
         dims = cfg.hidden_dims
         enc = dict(output_dim=256, norm_fn="instance", downsample=cfg.n_downsample, train=self.train,
                    dtype=self.dtype)
-        # one image at a time: the frozen encoder's full-resolution activations of 1 image, not 4 N
-        self.fnet = BasicEncoder(**enc, per_sample=True)
+        self.fnet = BasicEncoder(**enc, per_sample=self.per_image_encoder)
         if not cfg.shared_fusion:
-            self.fnet_nir = BasicEncoder(**enc, per_sample=True)
+            self.fnet_nir = BasicEncoder(**enc, per_sample=self.per_image_encoder)
         self.fusion = make_fusion(cfg.fusion, 256, stats=self.fusion_stats, views=2, dtype=self.dtype,
                                   module_name=None)
         self.conv_pyramid = ResidualHead(128, self.dtype)

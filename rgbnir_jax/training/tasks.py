@@ -11,6 +11,7 @@ Batch norms run on their running statistics (frozen BN, the recipe), so `model_s
 from __future__ import annotations
 
 import dataclasses
+import re
 from typing import Any, Callable
 
 import jax.numpy as jnp
@@ -79,8 +80,11 @@ def raft_stereo_task(cfg) -> Task:
 def feature_fusion_task(cfg) -> Task:
     """The paper's feature-fusion stereo network on RGB and NIR stereo pairs."""
     arch = architecture(cfg)
+    # a frozen fnet (the recipe) encodes one image at a time: full-resolution activations for 1 of the 4 N
+    # images; a trained one would be slow so (rgbnir_jax.models.encoders.BasicEncoder)
+    frozen_fnet = any(re.search(p, "fnet/conv1/kernel") for p in cfg.frozen)
     model = build_module("feature_fusion", arch, compute_dtype=cfg.compute_dtype,
-                         fusion_stats=cfg.feature_fusion.fusion_stats)
+                         fusion_stats=cfg.feature_fusion.fusion_stats, per_image_encoder=frozen_fnet)
 
     def init():
         return load_feature_fusion_model(cfg.init_checkpoint or None, arch, seed=cfg.seed).variables
