@@ -44,23 +44,25 @@ def _unkeep(x):
     return jax.lax.bitcast_convert_type(x, jnp.bfloat16).astype(jnp.float32) if x.dtype == jnp.uint16 else x
 
 
+def _sigmoid_gates(zr, cz, cr, c):
+    f32 = jnp.float32
+    return (jax.nn.sigmoid(zr[..., :c].astype(f32) + cz.astype(f32)),
+            jax.nn.sigmoid(zr[..., c:].astype(f32) + cr.astype(f32)))
+
+
 @functools.partial(jax.custom_vjp, nondiff_argnums=(4,))
 def gru_gates(zr, cz, cr, h, keep_dtype):
     """z = sigmoid(zr[..., :C] + cz), r = sigmoid(zr[..., C:] + cr); returns (z, r * h), float32.
 
     Hand-written gradient keeping z, r, h (in `keep_dtype`: float32, or bfloat16 for bfloat16 models)."""
-    c = h.shape[-1]
-    z = jax.nn.sigmoid(zr[..., :c].astype(jnp.float32) + cz.astype(jnp.float32))
-    r = jax.nn.sigmoid(zr[..., c:].astype(jnp.float32) + cr.astype(jnp.float32))
+    z, r = _sigmoid_gates(zr, cz, cr, h.shape[-1])
     return z, r * h.astype(jnp.float32)
 
 
 def _gates_fwd(zr, cz, cr, h, keep_dtype):
-    z, rh = gru_gates(zr, cz, cr, h, keep_dtype)
-    c = h.shape[-1]
-    r = jax.nn.sigmoid(zr[..., c:].astype(jnp.float32) + cr.astype(jnp.float32))
+    z, r = _sigmoid_gates(zr, cz, cr, h.shape[-1])
     dtypes = tuple(jnp.zeros((0,), a.dtype) for a in (zr, cz, cr, h))  # the cotangents' dtypes
-    return (z, rh), (_keep(z, keep_dtype), _keep(r, keep_dtype), _keep(h, keep_dtype), dtypes)
+    return (z, r * h.astype(jnp.float32)), (_keep(z, keep_dtype), _keep(r, keep_dtype), _keep(h, keep_dtype), dtypes)
 
 
 def _gates_bwd(keep_dtype, res, g):
