@@ -110,6 +110,18 @@ def test_bfloat16_gradients_dtype(cin):
     np.testing.assert_allclose(np.asarray(gw, np.float32), np.asarray(rw), rtol=2e-2, atol=5e-2)
 
 
+def test_bfloat16_weight_gradient_products_are_canonical():
+    """The per-tap weight gradient multiplies (Cout, P) x (P, Cin): no product contracts both operands' leading
+    axis.  Written as window^T @ g, XLA's CPU backend had no bfloat16 kernel for it, widened all nine windows to
+    float32 and built them early in the forward pass (3-5x slower, 0.24 GB of the 160 x 352 step's peak)."""
+    x, w = _inputs((1, 12, 16, 128), 3, 128, seed=9)
+    x, w = x.astype(jnp.bfloat16), w.astype(jnp.bfloat16)
+    grad = jax.jit(jax.grad(lambda w, x: jnp.sum(conv_vjp.conv2d(x, w, 1, 1).astype(jnp.float32))))
+    dots = [line for line in grad.lower(w, x).compile().as_text().splitlines() if " dot(" in line]
+    assert len(dots) == 9
+    assert not [d for d in dots if "lhs_contracting_dims={0}" in d and "rhs_contracting_dims={0}" in d], dots[0]
+
+
 @pytest.mark.parametrize("shape,k,cout,stride,padding", [CASES[0], CASES[6], CASES[8]])
 @pytest.mark.parametrize("wrt", [0, 1])
 def test_one_sided_gradients(shape, k, cout, stride, padding, wrt):

@@ -10,9 +10,9 @@ fast kernels and JAX never differentiates the formulations themselves:
 
   input gradient   dx = forward_conv(g, flip_hw(kernel)^T_io, padding k - 1 - padding): again an NHWC x HWIO
                    stride-1 convolution (in float32 the layout XLA hands to its fast YNNPACK kernels).
-  weight gradient  dW[dy, dx] = xpad[:, dy:dy + ho, dx:dx + wo]^T @ g over all N * ho * wo positions, one
-                   matrix product per kernel tap (k * k products of (Cin, P) x (P, Cout)) accumulated in
-                   float32, for 1x1 kernels and for kernels up to 3x3 with Cin >= 96; XLA's own otherwise.
+  weight gradient  dW[dy, dx]^T = g^T @ xpad[:, dy:dy + ho, dx:dx + wo] over all N * ho * wo positions, one
+                   matrix product per kernel tap (k * k products of (Cout, P) x (P, Cin)) accumulated in
+                   float32.
 
 Why: JAX transposes a convolution into another convolution with the kernel flipped and its I/O dimensions
 relabelled (`dim_labels=b01f_01oi->b01f`).  At top level XLA's layout assignment turns that back into an
@@ -20,11 +20,11 @@ relabelled (`dim_labels=b01f_01oi->b01f`).  At top level XLA's layout assignment
 layout is fixed by the loop and the convolution falls to XLA's generic Eigen path, 3-8x slower than the
 forward convolution of the same size (see `rgbnir_jax/bench/training.py`).  Materialising the flipped,
 transposed kernel in HWIO makes the input gradient a plain forward convolution.  XLA's own weight gradient
-(a convolution with the batch and feature dimensions swapped) runs on the generic path everywhere; the
-per-tap products are 1.5-3x faster from 96 input channels up, slower below for 3x3 (80 x 180, 2-core Xeon:
-128 -> 128 3x3 XLA 244 ms, per tap 90 ms; 64 -> 64 35 vs 72 ms; 2 -> 64 7x7 9 vs 9 ms), and a 1x1 kernel's is
-one product (64 -> 256 at 2 x 40 x 88: XLA 16 ms, product 3 ms).  Frozen kernels' weight gradients are dead
-code XLA removes.
+(a convolution with the batch and feature dimensions swapped) is 40-150x slower inside a scan body than the
+per-tap products (2-core Xeon, 40 x 88, float32: 64 -> 64 3x3 127 vs 4.1 ms, 128 -> 128 931 vs 8.2 ms,
+2 -> 64 7x7 15 vs 1.8 ms; bfloat16 alike) and about as fast at top level (float32 64 -> 64 3x3 at 160 x 352:
+146 vs 122 ms, 3 -> 64 7x7 36 vs 43 ms; bfloat16 130 vs 61 ms and 31 vs 23 ms), so the products serve every
+stride-1 kernel.  Frozen kernels' weight gradients are dead code XLA removes.
 
 Other strides and paddings use JAX's own transpose rules (`jax.vjp` of XLA's convolution).
 """
@@ -39,7 +39,6 @@ import jax.numpy as jnp
 from rgbnir_jax.models.winograd import winograd_conv3x3
 
 _DN = ("NHWC", "HWIO", "NHWC")
-PER_TAP_MIN_CIN = 96  # narrower inputs (and kernels over 3x3): XLA's weight gradient was as fast or faster
 SHIFTED_MAX_POSITIONS = 1024  # bfloat16 3x3: per-tap products up to this many output positions, then Winograd
 WINOGRAD_WHOLE_MAX_POSITIONS = 4096  # bfloat16 Winograd in one pass up to here, over bands of tile rows above
 XLA_FLOAT32_MIN_POSITIONS = 65536  # bfloat16 inputs of <= 64 channels over more positions: XLA's float32 conv
@@ -107,18 +106,22 @@ def input_grad(g: jax.Array, kernel: jax.Array, padding: int) -> jax.Array:
 def weight_grad(x: jax.Array, g: jax.Array, kernel_size: int, padding: int) -> jax.Array:
     """Gradient of a stride-1 `conv2d(x, kernel, 1, padding)` w.r.t. its (k, k, Cin, Cout) kernel, in float32.
 
-    One (Cin, P) x (P, Cout) product per tap, P = N * ho * wo, over the tap's shifted window of the padded x.
+    One (Cout, P) x (P, Cin) product per tap, P = N * ho * wo, over the tap's shifted window of the padded x,
+    with g transposed once to (Cout, P).  Written as `window^T @ g` instead, both operands contract over
+    their leading axis: XLA's CPU backend then has no bfloat16 kernel for the product, converts all 9
+    windows to float32 and builds them early in the forward pass, where they wait for g (3-5x slower, and
+    0.24 GB of the 160 x 352 feature-fusion train step's peak).
     """
     k = kernel_size
     n, ho, wo, cout = g.shape
     xp = jnp.pad(x, ((0, 0), (padding, padding), (padding, padding), (0, 0))) if padding else x
-    g2 = g.reshape(n * ho * wo, cout)
+    g_t = jnp.transpose(g, (3, 0, 1, 2)).reshape(cout, n * ho * wo)
     taps = []
     for dy in range(k):
         for dx in range(k):
             window = xp[:, dy:dy + ho, dx:dx + wo].reshape(n * ho * wo, -1)
-            taps.append(jnp.einsum("pc,po->co", window, g2, preferred_element_type=jnp.float32))
-    return jnp.stack(taps).reshape(k, k, x.shape[-1], cout)
+            taps.append(jnp.dot(g_t, window, preferred_element_type=jnp.float32))
+    return jnp.transpose(jnp.stack(taps).reshape(k, k, cout, x.shape[-1]), (0, 1, 3, 2))
 
 
 @functools.partial(jax.custom_vjp, nondiff_argnums=(2, 3))
@@ -159,7 +162,7 @@ def _bwd(stride, padding, residuals, g):
         dx = None
     if x is None:  # the kernel is not perturbed
         dw = None
-    elif _custom_ok(kernel.shape, stride, padding) and (k == 1 or (k <= 3 and x.shape[-1] >= PER_TAP_MIN_CIN)):
+    elif _custom_ok(kernel.shape, stride, padding):
         dw = weight_grad(x, g, k, padding).astype(kernel.dtype)
     else:
         dw = _xla_vjp(x, kernel, g, stride, padding, wrt=1)
