@@ -15,7 +15,8 @@ clone of the authors' release, a `release_train_step_*` row (`rgbnir_jax.bench.r
 
 The state is donated, so the timed callable keeps it: each call feeds the state the previous call returned
 (`_Stepper`); compilation goes through `lower(...).compile()` as `run_case` expects, so it is timed apart,
-and the compiler's freed heap is handed back afterwards as the trainer does (`training/memory.py`).  XLA's
+and runs as the trainer's does (`training/memory.compile_step`: the freed heap handed back and JAX's tracing
+caches dropped before the first step).  XLA's
 cost analysis counts the refinement loop's body once, so GFLOP/s is a lower bound.
 
 Where the time goes (issue 11; jax.profiler traces, per-HLO-op times summed over both threads and mapped to
@@ -52,7 +53,7 @@ from rgbnir_jax.bench.release import release_source, release_step_setup
 from rgbnir_jax.training import sharding
 from rgbnir_jax.training.config import procedural_source, validate
 from rgbnir_jax.training.loop import build_training
-from rgbnir_jax.training.memory import release_free_heap
+from rgbnir_jax.training.memory import compile_step
 
 CONFIG_DIR = pathlib.Path(__file__).resolve().parents[2] / "configs"
 CONFIG_PATH = CONFIG_DIR / "feature_fusion.py"
@@ -116,13 +117,11 @@ class _Compiled:
 
 
 class _Lowered:
-    def __init__(self, lowered, owner):
-        self._lowered, self._owner = lowered, owner
+    def __init__(self, step_fn, args, owner):
+        self._step_fn, self._args, self._owner = step_fn, args, owner
 
     def compile(self):
-        compiled = self._lowered.compile()
-        release_free_heap()  # as the trainer does after its first (compiling) step
-        return _Compiled(compiled, self._owner)
+        return _Compiled(compile_step(self._step_fn, *self._args), self._owner)  # as the trainer compiles it
 
 
 class _Stepper:
@@ -132,7 +131,7 @@ class _Stepper:
         self.step_fn, self.state = step_fn, state
 
     def lower(self, batch):
-        return _Lowered(self.step_fn.lower(self.state, batch), self)
+        return _Lowered(self.step_fn, (self.state, batch), self)
 
     def __call__(self, batch):
         self.state, metrics = self.step_fn(self.state, batch)

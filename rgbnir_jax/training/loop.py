@@ -18,7 +18,7 @@ from rgbnir_jax.training.checkpointing import Checkpointer, abstract_like
 from rgbnir_jax.training.config import validate
 from rgbnir_jax.training.data import build_source, to_device_batch
 from rgbnir_jax.training.logging import RunLogger
-from rgbnir_jax.training.memory import release_free_heap
+from rgbnir_jax.training.memory import compile_step
 from rgbnir_jax.training.plots import plot_loss_curve
 from rgbnir_jax.training.state import create_state, make_optimizer, param_paths, trainable_labels
 from rgbnir_jax.training.step import make_train_step
@@ -123,9 +123,9 @@ def train(config, workdir: str | pathlib.Path, *, stop_after_steps: int = 0) -> 
         for step in range(start, stop):
             host = to_device_batch(next(batches))
             batch = sharding.global_batch(host, split)  # this process's rows only
+            if step == start:  # compiled ahead, on a trimmed heap (training/memory.py)
+                step_fn = compile_step(step_fn, state, batch)
             state, metrics = step_fn(state, batch)
-            if step == start:
-                release_free_heap()  # the first call compiled the step: return the compiler's freed heap
             done = step + 1
             logger.advance()
             # the logged metrics are the means over the steps since the last log (on device, no sync)

@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from rgbnir_jax.training.memory import train_step_compiler_options
 from rgbnir_jax.training.state import TRAINABLE, TrainState
 
 __all__ = ["train_step", "make_train_step", "frozen_constant"]
@@ -92,7 +93,7 @@ def make_train_step(*, loss_fn: Callable, optimizer: optax.GradientTransformatio
                     labels: Any, state_sharding: Any, batch_sharding: Any, accum_steps: int = 1) -> Callable:
     """`jit(train_step)` with the state donated, the state replicated and the batch split along its first
     axis (`state_sharding`, `batch_sharding` from `rgbnir_jax.training.sharding`).  Compiles once per batch
-    shape."""
+    shape, on the CPU with `memory.TRAIN_STEP_CPU_OPTIONS`."""
 
     def step(state, batch):
         return train_step(state, batch, loss_fn=loss_fn, optimizer=optimizer, schedule=schedule, labels=labels,
@@ -100,4 +101,4 @@ def make_train_step(*, loss_fn: Callable, optimizer: optax.GradientTransformatio
 
     replicated = jax.sharding.NamedSharding(batch_sharding.mesh, jax.sharding.PartitionSpec())
     return jax.jit(step, in_shardings=(state_sharding, batch_sharding), out_shardings=(state_sharding, replicated),
-                   donate_argnums=0)
+                   donate_argnums=0, compiler_options=train_step_compiler_options())
