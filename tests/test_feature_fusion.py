@@ -124,3 +124,68 @@ def test_config_and_validation(model, inputs):
         model.disparity(rgb_l, rgb_r * 3, nir_l, nir_r)
     with pytest.raises(ValueError, match="iters"):
         model.disparity(rgb_l, rgb_r, nir_l, nir_r, iters=0)
+
+
+def _remats(jaxpr) -> int:
+    text = str(jaxpr)
+    return text.count("remat") + text.count("checkpoint[")
+
+
+def test_the_gradient_recomputes_the_fusion(monkeypatch):
+    """`encode` calls the fusion through `_fuse_recomputed`: the gradient's program has one more remat."""
+    import jax
+    import jax.numpy as jnp
+
+    from rgbnir_jax.models import feature_fusion as ff
+
+    config = FeatureFusionConfig(hidden_dims=(32, 32, 32), n_gru_layers=1, schedule=("fusion",), corr_levels=2)
+    module = ff.RAFTStereoFusion(config, train=True)
+    images = [jnp.zeros((1, 32, 64, c), jnp.float32) for c in (3, 3, 1, 1)]
+    variables = jax.eval_shape(module.init, jax.random.PRNGKey(0), *images)
+
+    def remats():  # a new function each time: JAX caches traces per function
+        def loss(params, batch_stats):
+            flow, updates = module.apply({"params": params, "batch_stats": batch_stats}, *images,
+                                         mutable=["batch_stats"])
+            return jnp.mean(flow ** 2), updates
+        grad = jax.grad(loss, has_aux=True)
+        return _remats(jax.make_jaxpr(grad)(variables["params"], variables["batch_stats"]))
+
+    recomputed = remats()
+    monkeypatch.setattr(ff, "_fuse_recomputed", ff._fuse)
+    assert remats() == recomputed - 1
+
+
+def test_recomputed_fusion_has_the_same_gradients_and_statistics():
+    """The rematerialised fusion (bAFF, batch statistics, both views in one batch) gives the gradients and
+    batch-norm statistics of the plain call."""
+    import flax.linen as nn
+    import jax
+    import jax.numpy as jnp
+
+    from rgbnir_jax.models import feature_fusion as ff
+    from rgbnir_jax.models.attention import make_fusion
+
+    class Fuse(nn.Module):
+        recompute: bool
+
+        @nn.compact
+        def __call__(self, rgb, nir):
+            fusion = make_fusion("bAFF", 64, views=2, module_name="fusion")
+            return (ff._fuse_recomputed if self.recompute else ff._fuse)(fusion, rgb, nir)
+
+    rng = np.random.default_rng(1)
+    rgb, nir = (jnp.asarray(rng.standard_normal((2, 8, 12, 64)), jnp.float32) for _ in range(2))
+    variables = Fuse(False).init(jax.random.PRNGKey(0), rgb, nir)
+
+    def grads(recompute):
+        def loss(params, rgb, nir):
+            out, updates = Fuse(recompute).apply({**variables, "params": params}, rgb, nir, mutable=["batch_stats"])
+            return jnp.sum(jnp.sin(out)), updates
+        return jax.jit(jax.grad(loss, argnums=(0, 1, 2), has_aux=True))(variables["params"], rgb, nir)
+
+    ours, theirs = (jax.tree_util.tree_leaves(grads(r)) for r in (True, False))
+    assert len(ours) == len(theirs) > 10
+    scale = max(float(np.abs(np.asarray(b)).max()) for b in theirs)
+    for a, b in zip(ours, theirs):  # up to float32 rounding (biases before a batch norm: zero plus rounding)
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6 * scale)

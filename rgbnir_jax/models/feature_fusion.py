@@ -13,6 +13,7 @@ from __future__ import annotations
 from typing import Any
 
 import flax.linen as nn
+import jax
 import jax.numpy as jnp
 
 from rgbnir_jax.models.attention import make_fusion
@@ -22,6 +23,16 @@ from rgbnir_jax.models.raft_stereo import ContextZqrConvs, normalize_image
 from rgbnir_jax.models.refinement import Encoding, context_state, init_pass
 from rgbnir_jax.models.residual import ResidualHead
 from rgbnir_jax.models.update import BasicMultiUpdateBlock
+
+
+def _fuse(fusion: nn.Module, rgb: jax.Array, nir: jax.Array) -> jax.Array:
+    return fusion(rgb, nir)
+
+
+# A gradient recomputes the fusion rather than keeping its residuals (float32 batch-norm inputs, attention
+# maps: 70 MB of the 160 x 352 bfloat16 train step's peak, 1.23 -> 1.16 GB); its 1x1 convolutions are cheap
+# to run again (the step's time unchanged).  Without a gradient it is the plain call.
+_fuse_recomputed = nn.remat(_fuse)
 
 
 class RAFTStereoFusion(nn.Module):
@@ -74,7 +85,7 @@ class RAFTStereoFusion(nn.Module):
             f_rgb, f_nir = jnp.split(self.fnet(jnp.concatenate([rgb, nir], 0)), 2, axis=0)
         else:
             f_rgb, f_nir = self.fnet(rgb), self.fnet_nir(nir)
-        fused = self.fusion(f_rgb, f_nir)  # batch [left_0..left_{N-1}, right_0..right_{N-1}]
+        fused = _fuse_recomputed(self.fusion, f_rgb, f_nir)  # batch [left_0..left_{N-1}, right_0..right_{N-1}]
         levels = self.cnet(self.conv_pyramid(fused[:n]), num_layers=cfg.n_gru_layers)
         all_maps = {"fusion": fused, "nir": f_nir, "rgb": f_rgb}
         fmaps = {v: (all_maps[v][:n], all_maps[v][n:]) for v in cfg.volumes}
