@@ -14,10 +14,12 @@ import pytest
 REPO = pathlib.Path(__file__).resolve().parents[1]
 PACKAGES = ("rgbnir_jax", "acquisition")
 # optional dependencies (extras; "onnx" covers onnxruntime), platform-only modules, slow-to-import plotting,
-# tensorboardX (it imports torch whenever torch is installed), hardware drivers, and the authors' release
-# (a user's clone, imported by the training benchmark from RGBNIR_RELEASE_SRC)
+# tensorboardX (it imports torch whenever torch is installed), scipy.spatial (27 MB in every trainer process
+# for two LiDAR functions), hardware drivers, and the authors' release (a user's clone, imported by the
+# training benchmark from RGBNIR_RELEASE_SRC)
 DEFERRED_OK = ("torch", "harvesters", "genicam", "ouster", "jax2onnx", "onnx", "matplotlib", "termios", "tty",
-               "tensorboardX", "acquisition.drivers", "acquisition.interactive", "net.feature_fusion")
+               "tensorboardX", "scipy.spatial", "acquisition.drivers", "acquisition.interactive",
+               "net.feature_fusion")
 
 
 def _sources():

@@ -19,10 +19,12 @@ Conventions (reference notes section 3):
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
-from scipy.spatial import cKDTree
+
+if TYPE_CHECKING:
+    from scipy.spatial import cKDTree  # imported where used: scipy.spatial adds 27 MB to every trainer process
 
 __all__ = [
     "DEFAULT_LIDAR_TO_LEFT_MM", "JAI_TRANSFORM_LEFT_MM", "load_lidar_to_camera", "project_lidar",
@@ -154,6 +156,8 @@ def _exact_occluded(pts: np.ndarray, query: np.ndarray, alpha: float, beta: floa
     prefix = np.searchsorted(-scaled, -d[query], side="left")  # count of ranks with scaled > d_i
     r = alpha * d[query]
     full, rem = prefix // chunk, prefix % chunk
+    from scipy.spatial import cKDTree
+
     hit = np.zeros(len(query), bool)
     trees: dict[tuple[int, int], cKDTree] = {}
 
@@ -281,6 +285,8 @@ def _nearest(sample: dict) -> np.ndarray:
     uvd = np.asarray(sample["lidar_uvd"])
     if len(uvd) == 0:
         return np.full((h, w), np.nan, np.float32)
+    from scipy.spatial import cKDTree
+
     yy, xx = np.mgrid[:h, :w]
     _, idx = cKDTree(uvd[:, :2]).query(np.stack([xx.ravel(), yy.ravel()], 1))
     return uvd[idx, 2].reshape(h, w).astype(np.float32)
