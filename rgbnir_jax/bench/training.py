@@ -38,6 +38,21 @@ YNNPACK):
     a float32 copy of the whole stack per iteration (now kept as float32 / integer bits, `models.update`);
     the softmax of the convex upsampling ran its backward reductions as slow kernels (0.6 s -> 0.26 s,
     now written out over the 9 neighbours, `models.upsample`).
+  RAFT-Stereo fine-tuning, bfloat16 (160 x 352 / 4, 4.1 s): 35 % the trainable encoders' backward (fnet's
+    full-resolution layer1 and layer2.0 convolutions 0.55 s), 18 % their forward, 12 % the loop, and of the
+    unnamed 33 % 0.39 s in reduce-window kernels (XLA's tree rewrite of the instance norms' full-resolution
+    sums).  Fixed on the way: XLA's own weight gradient inside the scanned loop was 40-150x slower than
+    per-tap products, which now serve every stride-1 kernel (the step 2.0x -> 1.14x the reference's).
+
+Where the memory goes (160 x 352 / 4, bfloat16: the process's resident set by stage, XLA's buffer
+assignment and live ranges from `--xla_dump_to`): importing jax and the trainer's libraries 0.27 GB; the
+backend, parameters and AdamW moments 0.23 GB; the compiled program 0.22 GB; the step's temporaries
+0.35 GB, peaking inside the refinement loop's forward (the loop's stacked residuals, the encoders'
+residuals).  Fixed on the way: every weight gradient's nine windows were widened to float32 and built in the
+forward pass (0.24 GB of a 0.67 GB peak, `models.conv_vjp.weight_grad`); the fusion's float32 residuals
+(0.07 GB, now recomputed, `models.feature_fusion`); compilation peaked at 2.1 GB with XLA's MLIR fusion
+emitters (1.1 GB with its classic ones) and its leftovers stayed under the first step
+(`training/memory.py`).
 """
 
 from __future__ import annotations
