@@ -32,8 +32,12 @@ CASES = [  # (x shape, kernel size, cout, stride, padding)
     ((1, 12, 10, 2), 7, 5, 1, 3),   # 7x7 (motion encoder's convf1)
     ((1, 6, 7, 3), 3, 2, 1, 0),     # valid padding
     ((1, 6, 7, 3), 3, 2, 1, 2),     # padding k - 1 (full)
-    ((1, 9, 10, 4), 3, 5, 2, 1),    # stride 2: JAX's own rules
-    ((1, 8, 8, 4), 1, 3, 2, 0),     # stride-2 1x1 shortcut
+    ((1, 9, 10, 4), 3, 5, 2, 1),    # stride 2: polyphase input gradient, strided windows
+    ((1, 8, 8, 4), 1, 3, 2, 0),     # stride-2 1x1 shortcut (a phase with no taps)
+    ((2, 11, 13, 3), 7, 4, 2, 3),   # the stem's 7x7 stride 2, odd sizes, batch 2
+    ((1, 10, 9, 5), 3, 3, 2, 0),    # stride 2, valid padding
+    ((1, 12, 11, 4), 3, 2, 3, 1),   # stride 3
+    ((1, 9, 8, 4), 5, 3, 2, 4),     # stride 2, padding k - 1
     ((1, 5, 6, 96), 3, 4, 1, 1),    # wide enough for the per-tap weight gradient
     ((2, 4, 5, 128), 1, 8, 1, 0),   # per-tap, 1x1, batch 2
     ((1, 5, 4, 100), 3, 3, 1, 0),   # per-tap, valid padding
@@ -60,7 +64,7 @@ def test_gradients_match_autodiff(shape, k, cout, stride, padding):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-5)
 
 
-@pytest.mark.parametrize("shape,k,cout,stride,padding", [CASES[0], CASES[2], CASES[3], CASES[6], CASES[8], CASES[10]])
+@pytest.mark.parametrize("shape,k,cout,stride,padding", [CASES[i] for i in (0, 2, 3, 6, 8, 10, 12, 14)])
 def test_gradients_finite_differences(shape, k, cout, stride, padding):
     x, w = _inputs(shape, k, cout, seed=3, dtype=np.float64)
     with jax.enable_x64(True):
@@ -122,7 +126,7 @@ def test_bfloat16_weight_gradient_products_are_canonical():
     assert not [d for d in dots if "lhs_contracting_dims={0}" in d and "rhs_contracting_dims={0}" in d], dots[0]
 
 
-@pytest.mark.parametrize("shape,k,cout,stride,padding", [CASES[0], CASES[6], CASES[8]])
+@pytest.mark.parametrize("shape,k,cout,stride,padding", [CASES[i] for i in (0, 6, 8, 12)])
 @pytest.mark.parametrize("wrt", [0, 1])
 def test_one_sided_gradients(shape, k, cout, stride, padding, wrt):
     """Only x or only the kernel differentiated (the other a constant: symbolic zero, no residual kept for it)."""
@@ -190,6 +194,31 @@ def test_bfloat16_paths_forward_and_gradients(shape, k, cout, padding, path):
     for ours, want in ((gx, rx), (gw, rw)):
         np.testing.assert_allclose(np.asarray(ours, np.float32), np.asarray(want),
                                    atol=2e-2 * float(jnp.max(jnp.abs(want))))
+
+
+@pytest.mark.parametrize("shape,k,cout,stride,padding", [((1, 24, 30, 64), 3, 96, 2, 1), ((2, 12, 14, 96), 1, 128, 2, 0)])
+def test_bfloat16_strided_gradients(shape, k, cout, stride, padding):
+    """Stride 2 in bfloat16: the phase convolutions take `forward_conv`'s bfloat16 kernels (per-tap products
+    from 64 channels), against float32 autodiff of the plain convolution on the same rounded inputs."""
+    x, w = _inputs(shape, k, cout, seed=13)
+    x, w = x.astype(jnp.bfloat16), w.astype(jnp.bfloat16)
+    x32, w32 = x.astype(jnp.float32), w.astype(jnp.float32)
+    out_shape = jax.eval_shape(lambda: _plain(x32, w32, stride, padding)).shape
+    g = jnp.asarray(np.random.default_rng(14).standard_normal(out_shape).astype(np.float32))
+    gx, gw = jax.jit(jax.grad(lambda x, w: jnp.sum(conv_vjp.conv2d(x, w, stride, padding).astype(jnp.float32) * g),
+                              argnums=(0, 1)))(x, w)
+    rx, rw = jax.grad(lambda x, w: jnp.sum(_plain(x, w, stride, padding) * g), argnums=(0, 1))(x32, w32)
+    assert gx.dtype == jnp.bfloat16 and gw.dtype == jnp.bfloat16
+    for ours, want in ((gx, rx), (gw, rw)):
+        np.testing.assert_allclose(np.asarray(ours, np.float32), np.asarray(want),
+                                   atol=2e-2 * float(jnp.max(jnp.abs(want))))
+
+
+def test_strided_gradient_keeps_no_input_for_the_input_gradient():
+    """With the kernel frozen, a stride-2 convolution's input gradient needs no copy of x (JAX's rule did)."""
+    x, w = _inputs((1, 16, 16, 8), 3, 8, seed=15)
+    _, vjp = jax.vjp(lambda x: conv_vjp.conv2d(x, w, 2, 1), x)
+    assert not [r for r in jax.tree_util.tree_leaves(vjp) if getattr(r, "shape", None) == x.shape]
 
 
 def test_bfloat16_gradients_equal_autodiff_of_the_same_forward():

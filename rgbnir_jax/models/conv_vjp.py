@@ -5,14 +5,16 @@
 `forward_conv`: exactly that call in float32; in bfloat16 a choice of matrix-product formulations (one
 product for 1x1, Winograd F(2x2, 3x3), per-tap products), since XLA's CPU backend multiplies bfloat16
 matrices 4-5x faster than float32 ones on AMX machines but convolves bfloat16 no faster than float32.  Its
-gradients are written by hand, for stride 1 and 0 <= padding <= k - 1, so that they run through the same
-fast kernels and JAX never differentiates the formulations themselves:
+gradients are written by hand, for square kernels and 0 <= padding <= k - 1, so that they run through the
+same fast kernels and JAX never differentiates the formulations themselves:
 
-  input gradient   dx = forward_conv(g, flip_hw(kernel)^T_io, padding k - 1 - padding): again an NHWC x HWIO
-                   stride-1 convolution (in float32 the layout XLA hands to its fast YNNPACK kernels).
-  weight gradient  dW[dy, dx]^T = g^T @ xpad[:, dy:dy + ho, dx:dx + wo] over all N * ho * wo positions, one
-                   matrix product per kernel tap (k * k products of (Cout, P) x (P, Cin)) accumulated in
-                   float32.
+  input gradient   stride 1: dx = forward_conv(g, flip_hw(kernel)^T_io, padding k - 1 - padding), again an
+                   NHWC x HWIO stride-1 convolution (in float32 the layout XLA hands to its fast YNNPACK
+                   kernels).  Stride s: per phase of the padded input (s * s of them), a stride-1 convolution
+                   of g by the taps of that phase, interleaved (`strided_input_grad`).
+  weight gradient  dW[dy, dx]^T = g^T @ xpad[:, dy:dy + s ho:s, dx:dx + s wo:s] over all N * ho * wo
+                   positions, one matrix product per kernel tap (k * k products of (Cout, P) x (P, Cin))
+                   accumulated in float32.
 
 Why: JAX transposes a convolution into another convolution with the kernel flipped and its I/O dimensions
 relabelled (`dim_labels=b01f_01oi->b01f`).  At top level XLA's layout assignment turns that back into an
@@ -24,9 +26,11 @@ transposed kernel in HWIO makes the input gradient a plain forward convolution. 
 per-tap products (2-core Xeon, 40 x 88, float32: 64 -> 64 3x3 127 vs 4.1 ms, 128 -> 128 931 vs 8.2 ms,
 2 -> 64 7x7 15 vs 1.8 ms; bfloat16 alike) and about as fast at top level (float32 64 -> 64 3x3 at 160 x 352:
 146 vs 122 ms, 3 -> 64 7x7 36 vs 43 ms; bfloat16 130 vs 61 ms and 31 vs 23 ms), so the products serve every
-stride-1 kernel.  Frozen kernels' weight gradients are dead code XLA removes.
+stride-1 kernel.  At stride 2 XLA's rules were 3-7x slower than these at top level too (2 x 160 x 352,
+bfloat16, 3x3 64 -> 96: weight gradient 174 vs 23 ms, input gradient 61 vs ~15 ms; 1x1: 46 vs 13 ms).
+Frozen kernels' weight gradients are dead code XLA removes.
 
-Other strides and paddings use JAX's own transpose rules (`jax.vjp` of XLA's convolution).
+Other paddings and non-square kernels use JAX's own transpose rules (`jax.vjp` of XLA's convolution).
 """
 
 from __future__ import annotations
@@ -93,7 +97,7 @@ def forward_conv(x: jax.Array, kernel: jax.Array, stride: int, padding: int) -> 
 
 def _custom_ok(kernel_shape, stride: int, padding: int) -> bool:
     kh, kw = kernel_shape[:2]
-    return stride == 1 and kh == kw and 0 <= padding <= kh - 1
+    return stride >= 1 and kh == kw and 0 <= padding <= kh - 1
 
 
 def input_grad(g: jax.Array, kernel: jax.Array, padding: int) -> jax.Array:
@@ -103,23 +107,54 @@ def input_grad(g: jax.Array, kernel: jax.Array, padding: int) -> jax.Array:
     return forward_conv(g, flipped.astype(g.dtype), 1, k - 1 - padding)
 
 
-def weight_grad(x: jax.Array, g: jax.Array, kernel_size: int, padding: int) -> jax.Array:
-    """Gradient of a stride-1 `conv2d(x, kernel, 1, padding)` w.r.t. its (k, k, Cin, Cout) kernel, in float32.
+def strided_input_grad(g: jax.Array, kernel: jax.Array, stride: int, padding: int, size: tuple[int, int]) -> jax.Array:
+    """Gradient of `conv2d(x, kernel, stride, padding)` w.r.t. x of spatial `size` (H, W), stride >= 2.
 
-    One (Cout, P) x (P, Cin) product per tap, P = N * ho * wo, over the tap's shifted window of the padded x,
-    with g transposed once to (Cout, P).  Written as `window^T @ g` instead, both operands contract over
+    Polyphase: the padded input's positions r = s a + rho of one phase rho (per axis) receive only the taps
+    d = rho + s m, as dx[s a + rho] = sum_m g[a - m] kernel[rho + s m]^T, a stride-1 convolution of g by the
+    phase's sub-kernel.  The s * s phase convolutions (k * k taps in all, over the output's positions) are
+    interleaved and cropped to x.  JAX's own rule convolves g dilated with s - 1 zeros by the whole kernel:
+    s * s times the products, on XLA's slow path (61 vs 15 ms for 3x3 stride 2, 64 -> 96, 2 x 160 x 352).
+    """
+    s, k, p = stride, kernel.shape[0], padding
+    n, ho, wo, _ = g.shape
+    cin = kernel.shape[2]
+    hp, wp = size[0] + 2 * p, size[1] + 2 * p
+    ay, ax = -(-hp // s), -(-wp // s)  # positions per phase, the last ones past the padded input
+    phases = []
+    for ry in range(s):
+        row = []
+        for rx in range(s):
+            my, mx = len(range(ry, k, s)), len(range(rx, k, s))
+            if my == 0 or mx == 0:
+                row.append(jnp.zeros((n, ay, ax, cin), g.dtype))
+                continue
+            sub = kernel[ry::s, rx::s][::-1, ::-1]  # (my, mx, Cin, Cout), flipped: a correlation over padded g
+            gp = jax.lax.pad(g, jnp.zeros((), g.dtype),
+                             ((0, 0, 0), (my - 1, ay - ho, 0), (mx - 1, ax - wo, 0), (0, 0, 0)))
+            row.append(forward_conv(gp, jnp.swapaxes(sub, 2, 3).astype(g.dtype), 1, 0))
+        phases.append(jnp.stack(row, axis=3))  # (N, ay, ax, s, Cin)
+    dx = jnp.stack(phases, axis=2).reshape(n, ay * s, ax * s, cin)
+    return dx[:, p:p + size[0], p:p + size[1]]
+
+
+def weight_grad(x: jax.Array, g: jax.Array, kernel_size: int, padding: int, stride: int = 1) -> jax.Array:
+    """Gradient of `conv2d(x, kernel, stride, padding)` w.r.t. its (k, k, Cin, Cout) kernel, in float32.
+
+    One (Cout, P) x (P, Cin) product per tap, P = N * ho * wo, over the tap's (strided) window of the padded
+    x, with g transposed once to (Cout, P).  Written as `window^T @ g` instead, both operands contract over
     their leading axis: XLA's CPU backend then has no bfloat16 kernel for the product, converts all 9
     windows to float32 and builds them early in the forward pass, where they wait for g (3-5x slower, and
     0.24 GB of the 160 x 352 feature-fusion train step's peak).
     """
-    k = kernel_size
+    k, s = kernel_size, stride
     n, ho, wo, cout = g.shape
     xp = jnp.pad(x, ((0, 0), (padding, padding), (padding, padding), (0, 0))) if padding else x
     g_t = jnp.transpose(g, (3, 0, 1, 2)).reshape(cout, n * ho * wo)
     taps = []
     for dy in range(k):
         for dx in range(k):
-            window = xp[:, dy:dy + ho, dx:dx + wo].reshape(n * ho * wo, -1)
+            window = xp[:, dy:dy + s * (ho - 1) + 1:s, dx:dx + s * (wo - 1) + 1:s].reshape(n * ho * wo, -1)
             taps.append(jnp.dot(g_t, window, preferred_element_type=jnp.float32))
     return jnp.transpose(jnp.stack(taps).reshape(k, k, cout, x.shape[-1]), (0, 1, 3, 2))
 
@@ -142,20 +177,24 @@ def _xla_vjp(x, kernel, g, stride, padding, *, wrt: int):
 
 def _fwd(x, kernel, stride, padding):
     # symbolic_zeros: x and kernel arrive as CustomVJPPrimal(value, perturbed).  x is kept only when a gradient
-    # reads it: the weight gradient, or JAX's input gradient for strides other than 1.  With the update block
+    # reads it: the weight gradient, or JAX's input gradient for the cases not written here.  With the update block
     # frozen, the refinement loop stores none of its convolutions' inputs.
     x_needed = kernel.perturbed or (x.perturbed and not _custom_ok(kernel.value.shape, stride, padding))
     y = forward_conv(x.value, kernel.value, stride, padding)
-    return y, (x.value if x_needed else None, kernel.value)
+    size = jnp.zeros(x.value.shape[1:3] + (0,), x.value.dtype)  # x's (H, W) as a shape: no data
+    return y, (x.value if x_needed else None, kernel.value, size)
 
 
 def _bwd(stride, padding, residuals, g):
-    x, kernel = residuals
+    x, kernel, size = residuals
     if isinstance(g, jax.custom_derivatives.SymbolicZero):
         return None, None
     k = kernel.shape[0]
-    if _custom_ok(kernel.shape, stride, padding):
-        dx = input_grad(g, kernel, padding)  # computed even when x is not perturbed: then it is dead code
+    if _custom_ok(kernel.shape, stride, padding):  # computed even when x is not perturbed: then it is dead code
+        if stride == 1:
+            dx = input_grad(g, kernel, padding)
+        else:
+            dx = strided_input_grad(g, kernel.astype(g.dtype), stride, padding, size.shape[:2])
     elif x is not None:
         dx = _xla_vjp(x, kernel, g, stride, padding, wrt=0)
     else:  # x not perturbed (it would have been kept)
@@ -163,7 +202,7 @@ def _bwd(stride, padding, residuals, g):
     if x is None:  # the kernel is not perturbed
         dw = None
     elif _custom_ok(kernel.shape, stride, padding):
-        dw = weight_grad(x, g, k, padding).astype(kernel.dtype)
+        dw = weight_grad(x, g, k, padding, stride).astype(kernel.dtype)
     else:
         dw = _xla_vjp(x, kernel, g, stride, padding, wrt=1)
     if dx is not None:
