@@ -1,10 +1,11 @@
 """RAFT-Stereo building blocks against hand-computed values and their definitions."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from rgbnir_jax.models.corr import build_corr_pyramid, lookup_corr
-from rgbnir_jax.models.layers import instance_norm
+from rgbnir_jax.models.layers import add_bias, instance_norm
 from rgbnir_jax.models.upsample import convex_upsample, pool2x, resize_align_corners
 
 
@@ -108,3 +109,63 @@ def test_encoder_per_sample_equals_the_batched_encoder():
         np.testing.assert_allclose(b, a, atol=1e-5 * np.abs(a).max())
         single = np.asarray(batched.apply(variables, x[1:2]))  # and each image alone gives its row
         np.testing.assert_allclose(b[1:2], single, atol=1e-5 * np.abs(a).max())
+
+
+def test_bias_gradient_sums_bfloat16_cotangents_in_float32():
+    """`add_bias`: forward y + bias in y's dtype; the float32 bias's gradient is the float32 sum of the
+    bfloat16 cotangent over every position (JAX's own transpose summed in bfloat16: off by percents)."""
+    rng = np.random.default_rng(0)
+    y = jnp.asarray(rng.standard_normal((2, 48, 64, 8)), jnp.bfloat16)
+    g = jnp.asarray(rng.standard_normal((2, 48, 64, 8)) + 0.5, jnp.bfloat16)
+    bias = jnp.asarray(rng.standard_normal(8), jnp.float32)
+    out, vjp = jax.vjp(add_bias, y, bias)
+    assert out.dtype == jnp.bfloat16
+    np.testing.assert_array_equal(np.asarray(out), np.asarray(y + bias.astype(jnp.bfloat16)))
+    gy, gb = vjp(g)
+    assert gy.dtype == jnp.bfloat16 and gb.dtype == jnp.float32
+    np.testing.assert_array_equal(np.asarray(gy), np.asarray(g))
+    want = np.asarray(g, np.float64).sum(axis=(0, 1, 2))
+    np.testing.assert_allclose(np.asarray(gb), want, rtol=1e-5)
+    plain = jax.vjp(lambda y, b: y + b.astype(y.dtype), y, bias)[1](g)[1]  # what autodiff gives
+    assert np.max(np.abs(np.asarray(plain) - want)) > 100 * np.max(np.abs(np.asarray(gb) - want))
+
+
+def test_bias_gradient_in_float32_is_autodiff():
+    rng = np.random.default_rng(1)
+    y = jnp.asarray(rng.standard_normal((1, 5, 6, 3)), jnp.float32)
+    bias = jnp.asarray(rng.standard_normal(3), jnp.float32)
+    loss = lambda f: (lambda y, b: jnp.sum(jnp.sin(f(y, b))))
+    ours = jax.grad(loss(add_bias), argnums=(0, 1))(y, bias)
+    ref = jax.grad(loss(lambda y, b: y + b), argnums=(0, 1))(y, bias)
+    for a, b in zip(ours, ref):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-6, atol=1e-6)
+
+
+def _instance_norm_autodiff(x, eps=1e-5):
+    xf = x.astype(jnp.float32)
+    mean = jnp.mean(xf, axis=(1, 2), keepdims=True)
+    var = jnp.mean(jnp.square(xf - mean), axis=(1, 2), keepdims=True)
+    return ((xf - mean) * jax.lax.rsqrt(var + eps)).astype(x.dtype)
+
+
+def test_instance_norm_gradient_is_autodiff():
+    rng = np.random.default_rng(2)
+    x = jnp.asarray(rng.standard_normal((2, 7, 9, 5)) * 3 + 1, jnp.float32)
+    g = jnp.asarray(rng.standard_normal(x.shape), jnp.float32)
+    ours = jax.grad(lambda x: jnp.sum(jnp.sin(instance_norm(x)) * g))(x)
+    ref = jax.grad(lambda x: jnp.sum(jnp.sin(_instance_norm_autodiff(x)) * g))(x)
+    np.testing.assert_allclose(np.asarray(ours), np.asarray(ref), rtol=1e-5, atol=1e-6)
+    with jax.enable_x64(True):
+        from jax.test_util import check_grads
+        check_grads(instance_norm, (jnp.asarray(np.asarray(x), jnp.float64),), order=1, modes=("rev",),
+                    atol=1e-6, rtol=1e-6)
+
+
+def test_instance_norm_keeps_its_bfloat16_input_not_a_float32_copy():
+    """The gradient's residuals: x in bfloat16 and the (N, 1, 1, C) statistics, no full-size float32 array."""
+    x = jnp.asarray(np.random.default_rng(3).standard_normal((1, 8, 10, 4)), jnp.bfloat16)
+    _, vjp = jax.vjp(instance_norm, x)
+    full = [r for r in jax.tree_util.tree_leaves(vjp) if getattr(r, "size", 0) == x.size]
+    assert full and all(r.dtype == jnp.bfloat16 for r in full), [(r.shape, r.dtype) for r in full]
+    _, vjp_plain = jax.vjp(_instance_norm_autodiff, x)  # what autodiff kept
+    assert any(r.dtype == jnp.float32 for r in jax.tree_util.tree_leaves(vjp_plain) if getattr(r, "size", 0) == x.size)

@@ -6,6 +6,7 @@ parameter is the PyTorch key of the same tensor (`fnet.layer1.0.conv1` -> `kerne
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import flax.linen as nn
@@ -27,7 +28,29 @@ def conv_nhwc(x: jax.Array, kernel: jax.Array, bias: jax.Array | None, *, stride
     run as forward convolutions.
     """
     y = conv_vjp.conv2d(x, kernel.astype(x.dtype), stride, padding)
-    return y if bias is None else y + bias.astype(x.dtype)
+    return y if bias is None else add_bias(y, bias)
+
+
+@jax.custom_vjp
+def add_bias(y: jax.Array, bias: jax.Array) -> jax.Array:
+    """`y + bias` over the last axis, in y.dtype; the bias gradient is summed in float32.
+
+    JAX's own transpose sums a bfloat16 cotangent in bfloat16: XLA's CPU backend rounds every partial sum
+    and runs the reduction as a slow tree of windows (bias gradients of 2 x 160 x 352 x 64 off by 4 % of
+    their size, 17 ms each; 10 of them in a RAFT-Stereo fine-tuning step).
+    """
+    return y + bias.astype(y.dtype)
+
+
+def _add_bias_fwd(y, bias):
+    return add_bias(y, bias), jnp.zeros((0,), bias.dtype)  # the bias's dtype, no data
+
+
+def _add_bias_bwd(bias_dtype, g):
+    return g, jnp.sum(g, axis=tuple(range(g.ndim - 1)), dtype=jnp.float32).astype(bias_dtype.dtype)
+
+
+add_bias.defvjp(_add_bias_fwd, _add_bias_bwd)
 
 
 class Conv2d(nn.Module):
@@ -62,12 +85,41 @@ def conv2d(features: int, kernel_size: int, *, stride: int = 1, padding: int | N
     return Conv2d(features, kernel_size, stride, padding, dtype=dtype, init=init, name=name)
 
 
-def instance_norm(x: jax.Array, eps: float = 1e-5) -> jax.Array:
-    """`nn.InstanceNorm2d` without affine parameters: per sample and channel over H, W (biased variance)."""
-    xf = x.astype(jnp.float32)
+def _instance_stats(x: jax.Array, eps: float):
+    xf = x.astype(jnp.promote_types(x.dtype, jnp.float32))
     mean = jnp.mean(xf, axis=(1, 2), keepdims=True)
     var = jnp.mean(jnp.square(xf - mean), axis=(1, 2), keepdims=True)
-    return ((xf - mean) * jax.lax.rsqrt(var + eps)).astype(x.dtype)
+    return xf, mean, jax.lax.rsqrt(var + eps)
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(1,))
+def instance_norm(x: jax.Array, eps: float = 1e-5) -> jax.Array:
+    """`nn.InstanceNorm2d` without affine parameters: per sample and channel over H, W (biased variance).
+
+    (N, H, W, C) -> the same shape and dtype; statistics in float32.  The gradient keeps x in its own dtype
+    and the (N, 1, 1, C) statistics, and recomputes x_hat: dx = r (g - mean(g) - x_hat mean(g x_hat)),
+    r = 1 / sqrt(var + eps).  Autodiff kept x - mean in float32 instead, twice the bytes of a bfloat16 x
+    (0.13 GB of a 160 x 352 RAFT-Stereo fine-tuning step's peak, in `fnet` at full resolution).
+    """
+    xf, mean, r = _instance_stats(x, eps)
+    return ((xf - mean) * r).astype(x.dtype)
+
+
+def _instance_norm_fwd(x, eps):
+    xf, mean, r = _instance_stats(x, eps)
+    return ((xf - mean) * r).astype(x.dtype), (x, mean, r)
+
+
+def _instance_norm_bwd(eps, residuals, g):
+    x, mean, r = residuals
+    x_hat = (x.astype(mean.dtype) - mean) * r
+    gf = g.astype(mean.dtype)
+    g_mean = jnp.mean(gf, axis=(1, 2), keepdims=True)
+    gx_mean = jnp.mean(gf * x_hat, axis=(1, 2), keepdims=True)
+    return ((r * (gf - g_mean - x_hat * gx_mean)).astype(x.dtype),)
+
+
+instance_norm.defvjp(_instance_norm_fwd, _instance_norm_bwd)
 
 
 def norm2d(norm_fn: str, *, groups: int = 1, train: bool = False, dtype: Dtype = jnp.float32,
