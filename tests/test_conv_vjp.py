@@ -196,7 +196,8 @@ def test_bfloat16_paths_forward_and_gradients(shape, k, cout, padding, path):
                                    atol=2e-2 * float(jnp.max(jnp.abs(want))))
 
 
-@pytest.mark.parametrize("shape,k,cout,stride,padding", [((1, 24, 30, 64), 3, 96, 2, 1), ((2, 12, 14, 96), 1, 128, 2, 0)])
+@pytest.mark.parametrize("shape,k,cout,stride,padding", [((1, 24, 30, 64), 3, 96, 2, 1),
+                                                        ((2, 12, 14, 96), 1, 128, 2, 0)])
 def test_bfloat16_strided_gradients(shape, k, cout, stride, padding):
     """Stride 2 in bfloat16: the phase convolutions take `forward_conv`'s bfloat16 kernels (per-tap products
     from 64 channels), against float32 autodiff of the plain convolution on the same rounded inputs."""
