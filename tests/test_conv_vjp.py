@@ -233,3 +233,20 @@ def test_bfloat16_gradients_equal_autodiff_of_the_same_forward():
     for a, b in zip(ours, auto):
         b = np.asarray(b, np.float32)
         np.testing.assert_allclose(np.asarray(a, np.float32), b, atol=2e-2 * np.abs(b).max())
+
+
+def test_bfloat16_inputs_kept_for_the_weight_gradient_are_stacked_as_bits():
+    """In a scan, the inputs kept for the weight gradient are stacked as uint16 bits (`residual_bits`): XLA's
+    CPU backend would update a bfloat16 stack through a float32 copy of all of it at every iteration."""
+    x, w = _inputs((1, 6, 6, 8), 3, 8, seed=16)
+    x, w = x.astype(jnp.bfloat16), w.astype(jnp.bfloat16)
+    loss = lambda x, w: jnp.sum(jax.lax.scan(lambda h, _: (conv_vjp.conv2d(h, w, 1, 1), None), x, None, length=3)[0]
+                                .astype(jnp.float32))
+    _, vjp = jax.vjp(loss, x, w)
+    stacked = [r for r in jax.tree_util.tree_leaves(vjp) if getattr(r, "shape", ()) == (3, 1, 6, 6, 8)]
+    assert stacked and all(r.dtype == jnp.uint16 for r in stacked), [(r.shape, r.dtype) for r in stacked]
+    ours = jax.grad(loss, argnums=(0, 1))(x, w)
+    ref = jax.grad(lambda x, w: loss(x.astype(jnp.float32), w.astype(jnp.float32)), argnums=(0, 1))(x, w)
+    for a, b in zip(ours, ref):
+        np.testing.assert_allclose(np.asarray(a, np.float32), np.asarray(b, np.float32),
+                                   atol=3e-2 * float(jnp.max(jnp.abs(b.astype(jnp.float32)))))

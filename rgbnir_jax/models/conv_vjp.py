@@ -40,6 +40,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
+from rgbnir_jax.models.residual_bits import from_bits, to_bits
 from rgbnir_jax.models.winograd import winograd_conv3x3
 
 _DN = ("NHWC", "HWIO", "NHWC")
@@ -182,11 +183,12 @@ def _fwd(x, kernel, stride, padding):
     x_needed = kernel.perturbed or (x.perturbed and not _custom_ok(kernel.value.shape, stride, padding))
     y = forward_conv(x.value, kernel.value, stride, padding)
     size = jnp.zeros(x.value.shape[1:3] + (0,), x.value.dtype)  # x's (H, W) as a shape: no data
-    return y, (x.value if x_needed else None, kernel.value, size)
+    return y, (to_bits(x.value) if x_needed else None, kernel.value, size)
 
 
 def _bwd(stride, padding, residuals, g):
     x, kernel, size = residuals
+    x = None if x is None else from_bits(x)
     if isinstance(g, jax.custom_derivatives.SymbolicZero):
         return None, None
     k = kernel.shape[0]

@@ -11,6 +11,7 @@ import jax.numpy as jnp
 
 from rgbnir_jax.models.init import declared
 from rgbnir_jax.models.layers import conv2d, conv_nhwc
+from rgbnir_jax.models.residual_bits import from_bits, to_bits
 from rgbnir_jax.models.upsample import pool2x, resize_align_corners
 
 
@@ -35,13 +36,12 @@ def _conv(x, kernel, bias):
 
 
 def _keep(x, dtype):
-    """A residual as stored for the backward: bfloat16 as its uint16 bits (XLA's CPU backend stacks a scan's
-    bfloat16 residuals through a float32 copy of the whole stack every iteration; integers it stacks in place)."""
-    return jax.lax.bitcast_convert_type(x.astype(jnp.bfloat16), jnp.uint16) if dtype == jnp.bfloat16 else x
+    """A residual as stored for the backward: in bfloat16 (as its bits, `residual_bits`) for bfloat16 models."""
+    return to_bits(x.astype(jnp.bfloat16)) if dtype == jnp.bfloat16 else x
 
 
 def _unkeep(x):
-    return jax.lax.bitcast_convert_type(x, jnp.bfloat16).astype(jnp.float32) if x.dtype == jnp.uint16 else x
+    return from_bits(x).astype(jnp.float32)
 
 
 def _sigmoid_gates(zr, cz, cr, c):
