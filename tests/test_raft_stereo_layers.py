@@ -111,6 +111,31 @@ def test_encoder_per_sample_equals_the_batched_encoder():
         np.testing.assert_allclose(b[1:2], single, atol=1e-5 * np.abs(a).max())
 
 
+
+def test_encoder_stem_dtype_runs_the_full_resolution_layers_in_float32():
+    """`stem_dtype=float32` in a bfloat16 encoder: the same parameters; the stem and layer1 compute in float32
+    (their convolutions take float32 inputs), layer2 on in bfloat16; closer to the float32 encoder."""
+    from rgbnir_jax.models.encoders import BasicEncoder
+
+    x = jnp.asarray(np.random.default_rng(4).uniform(-1, 1, (2, 32, 48, 3)).astype(np.float32))
+    f32 = BasicEncoder(output_dim=32, norm_fn="instance", downsample=2)
+    variables = f32.init(jax.random.PRNGKey(0), x)
+    want = np.asarray(f32.apply(variables, x))
+    errors = {}
+    for stem in (None, jnp.float32):
+        model = BasicEncoder(output_dim=32, norm_fn="instance", downsample=2, dtype=jnp.bfloat16, stem_dtype=stem)
+        assert (jax.tree_util.tree_structure(model.init(jax.random.PRNGKey(0), x))
+                == jax.tree_util.tree_structure(variables))
+        jaxpr = jax.make_jaxpr(lambda v, x: model.apply(v, x))(variables, x.astype(jnp.bfloat16))
+        convs = [e for e in jaxpr.eqns if e.primitive.name.startswith("custom_vjp") and len(e.invars) == 2
+                 and e.invars[1].aval.ndim == 4]  # conv_vjp.conv2d(x, kernel)
+        dtypes = [e.invars[0].aval.dtype for e in convs]
+        assert len(dtypes) == 16  # conv1, 4 in layer1, 5 + 5 in layer2-3 (with their shortcuts), conv2
+        assert dtypes[:5] == [jnp.dtype(stem or jnp.bfloat16)] * 5 and set(dtypes[5:]) == {jnp.dtype(jnp.bfloat16)}
+        out = np.asarray(model.apply(variables, x), np.float32)
+        errors[stem] = np.abs(out - want).mean()
+    assert errors[jnp.float32] < 0.8 * errors[None], errors
+
 def test_bias_gradient_sums_bfloat16_cotangents_in_float32():
     """`add_bias`: forward y + bias in y's dtype; the float32 bias's gradient is the float32 sum of the
     bfloat16 cotangent over every position (JAX's own transpose summed in bfloat16: off by percents)."""

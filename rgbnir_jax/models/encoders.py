@@ -26,17 +26,19 @@ def _layer(name: str, in_planes: int, planes: int, stride: int, norm_fn: str, tr
     return lambda x: second(first(x))
 
 
-def trunk(x: jax.Array, *, norm_fn: str, downsample: int, train: bool, dtype) -> jax.Array:
+def trunk(x: jax.Array, *, norm_fn: str, downsample: int, train: bool, dtype, stem_dtype=None) -> jax.Array:
     """Stem (conv7x7 3->64, norm, relu) and layer1-3 (64, 96, 128 channels, two residual blocks each).
 
     Strides: conv1 1 + (n > 2), layer2 1 + (n > 1), layer3 1 + (n > 0), so (N, H, W, 3) ->
-    (N, H / 2**n, W / 2**n, 128) for n = `downsample`.
+    (N, H / 2**n, W / 2**n, 128) for n = `downsample`.  The stem and layer1 run in `stem_dtype` (default
+    `dtype`), layer2 on in `dtype`.
     """
     n = downsample
-    x = conv2d(64, 7, stride=1 + (n > 2), dtype=dtype, init=ENCODER_INIT, name="conv1")(x)
-    x = nn.relu(norm2d(norm_fn, groups=8, train=train, dtype=dtype, name="norm1")(x))
-    x = _layer("layer1", 64, 64, 1, norm_fn, train, dtype)(x)
-    x = _layer("layer2", 64, 96, 1 + (n > 1), norm_fn, train, dtype)(x)
+    sd = stem_dtype or dtype
+    x = conv2d(64, 7, stride=1 + (n > 2), dtype=sd, init=ENCODER_INIT, name="conv1")(x)
+    x = nn.relu(norm2d(norm_fn, groups=8, train=train, dtype=sd, name="norm1")(x))
+    x = _layer("layer1", 64, 64, 1, norm_fn, train, sd)(x)
+    x = _layer("layer2", 64, 96, 1 + (n > 1), norm_fn, train, dtype)(x.astype(dtype))
     return _layer("layer3", 96, 128, 1 + (n > 0), norm_fn, train, dtype)(x)
 
 
@@ -79,6 +81,12 @@ class BasicEncoder(nn.Module):
     only (the feature-fusion model's `fnet`, which encodes 4 N images): the weight gradients of convolutions
     inside a loop run on XLA's slow generic path (a 64 x 96 RAFT-Stereo fine-tuning step went from under 1 to
     9 s).  Batch norm on batch statistics (`train` with norm_fn 'batch') always sees the whole batch.
+
+    `stem_dtype` (default `dtype`): the stem's and layer1's, for encoders that only run forward (frozen, on
+    images): with bfloat16 `dtype` float32 there saves every activation's round trip through bfloat16 (the
+    64-channel full-resolution convolutions run in float32 either way, `models.conv_vjp.forward_conv`):
+    HSVNet's encoder 1016 -> 919 ms on 4 x 160 x 352 (2-core Xeon).  Trained, it doubles those layers'
+    stored activations.
     """
 
     output_dim: int = 128
@@ -87,11 +95,13 @@ class BasicEncoder(nn.Module):
     train: bool = False
     dtype: Any = jnp.float32
     per_sample: bool = False
+    stem_dtype: Any = None
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         def features(x):
-            y = trunk(x, norm_fn=self.norm_fn, downsample=self.downsample, train=self.train, dtype=self.dtype)
+            y = trunk(x, norm_fn=self.norm_fn, downsample=self.downsample, train=self.train, dtype=self.dtype,
+                      stem_dtype=self.stem_dtype)
             return conv2d(self.output_dim, 1, dtype=self.dtype, init=ENCODER_INIT, name="conv2")(y)
 
         if self.per_sample and x.shape[0] > 1 and not (self.train and self.norm_fn == "batch"):

@@ -56,8 +56,10 @@ class RAFTStereoFusion(nn.Module):
     def setup(self):
         cfg = self.config
         dims = cfg.hidden_dims
+        # fnet is frozen and fed images (the release's `freeze_raft`), so it only runs forward: its
+        # full-resolution layers in float32 (`BasicEncoder.stem_dtype`)
         enc = dict(output_dim=256, norm_fn="instance", downsample=cfg.n_downsample, train=self.train,
-                   dtype=self.dtype)
+                   dtype=self.dtype, stem_dtype=jnp.float32)
         self.fnet = BasicEncoder(**enc, per_sample=self.per_image_encoder)
         if not cfg.shared_fusion:
             self.fnet_nir = BasicEncoder(**enc, per_sample=self.per_image_encoder)

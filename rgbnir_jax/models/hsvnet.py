@@ -72,7 +72,9 @@ class HSVNet(nn.Module):
     fusion_stats: str = "batch"
 
     def setup(self):
-        self.encoder = BasicEncoder(output_dim=256, norm_fn="batch", downsample=2, dtype=self.dtype)
+        # frozen and fed images, it only runs forward: its full-resolution layers in float32 (`stem_dtype`)
+        self.encoder = BasicEncoder(output_dim=256, norm_fn="batch", downsample=2, dtype=self.dtype,
+                                    stem_dtype=jnp.float32)
         self.fusion = BAFF(256, 4, self.fusion_stats, 1, self.dtype)
         self.channel_reduction = ChannelReduction(self.dtype)
 
