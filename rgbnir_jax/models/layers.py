@@ -112,7 +112,8 @@ def _instance_norm_fwd(x, eps):
 
 def _instance_norm_bwd(eps, residuals, g):
     x, mean, r = residuals
-    x_hat = (x.astype(mean.dtype) - mean) * r
+    # the barrier keeps XLA from sharing the forward's float32 copy of x with this one (and keeping it alive)
+    x_hat = (jax.lax.optimization_barrier(x).astype(mean.dtype) - mean) * r
     gf = g.astype(mean.dtype)
     g_mean = jnp.mean(gf, axis=(1, 2), keepdims=True)
     gx_mean = jnp.mean(gf * x_hat, axis=(1, 2), keepdims=True)
