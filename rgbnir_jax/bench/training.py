@@ -11,7 +11,9 @@ in bfloat16 (the recipe's dtype: bfloat16 compute, float32 parameters, optimiser
 `forward` row (the loss alone, no gradient).  Also the RAFT-Stereo fine-tuning step (`configs/raft_stereo.py`)
 and the image-fusion step (`configs/image_fusion.py`, HSVNet through a frozen RAFT-Stereo) at 160 x 352,
 4 iterations, in both dtypes.  `quick=True`: 64 x 96 and 2 iterations.  With `RGBNIR_RELEASE_SRC` set to a
-clone of the authors' release, a `release_train_step_*` row (`rgbnir_jax.bench.release`) runs before ours.
+clone of the authors' release, a `release_train_step_*` row (`rgbnir_jax.bench.release`) runs before ours;
+with `RGBNIR_RAFT_STEREO_SRC` too (a princeton-vl/RAFT-Stereo clone), the fine-tuning and image-fusion rows
+get theirs.
 
 The state is donated, so the timed callable keeps it: each call feeds the state the previous call returned
 (`_Stepper`); compilation goes through `lower(...).compile()` as `run_case` expects, so it is timed apart,
@@ -64,7 +66,8 @@ import jax
 import numpy as np
 
 from rgbnir_jax.bench.common import Case
-from rgbnir_jax.bench.release import release_source, release_step_setup
+from rgbnir_jax.bench.release import (image_fusion_step_setup, raft_stereo_source, raft_stereo_step_setup,
+                                     release_source, release_step_setup)
 from rgbnir_jax.training import sharding
 from rgbnir_jax.training.config import procedural_source, validate
 from rgbnir_jax.training.loop import build_training
@@ -185,7 +188,17 @@ def benchmarks(*, quick: bool) -> list[Case]:
         cases.append(Case(f"forward_feature_fusion_float32_{tag}", _setup(h, w, iters, forward_only=True),
                           repeats=repeats, units="samples", note="loss only, no gradient"))
     h, w, iters = sizes[0]
+    stereo = None if quick else raft_stereo_source()
+    references = {  # run before ours, back to back, when the clones are named (`rgbnir_jax.bench.release`)
+        "raft_stereo": stereo and (raft_stereo_step_setup(stereo, h, w, iters), "princeton-vl train_stereo step"),
+        "image_fusion": stereo and release and (image_fusion_step_setup(release, stereo, h, w, iters),
+                                                "the release's HSVNet step through princeton-vl RAFT-Stereo"),
+    }
     for name in ("raft_stereo", "image_fusion"):
+        if references[name]:
+            ref_setup, ref_note = references[name]
+            cases.append(Case(f"release_train_step_{name}_b1_{h}x{w}_{iters}it", ref_setup, repeats=repeats,
+                              units="samples", note=f"{ref_note}, PyTorch float32"))
         for dtype in ("float32", "bfloat16"):
             cases.append(Case(f"train_step_{name}_{dtype}_b1_{h}x{w}_{iters}it", _setup(h, w, iters, name, dtype=dtype),
                               repeats=repeats, units="samples", note=note))
