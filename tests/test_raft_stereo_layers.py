@@ -187,10 +187,10 @@ def test_instance_norm_gradient_is_autodiff():
 
 
 def test_instance_norm_keeps_its_bfloat16_input_not_a_float32_copy():
-    """The gradient's residuals: x in bfloat16 and the (N, 1, 1, C) statistics, no full-size float32 array."""
+    """The gradient's residuals: x in bfloat16 (as its bits) and the (N, 1, 1, C) statistics, no float32 copy."""
     x = jnp.asarray(np.random.default_rng(3).standard_normal((1, 8, 10, 4)), jnp.bfloat16)
     _, vjp = jax.vjp(instance_norm, x)
     full = [r for r in jax.tree_util.tree_leaves(vjp) if getattr(r, "size", 0) == x.size]
-    assert full and all(r.dtype == jnp.bfloat16 for r in full), [(r.shape, r.dtype) for r in full]
+    assert full and all(r.dtype == jnp.uint16 for r in full), [(r.shape, r.dtype) for r in full]  # its bits
     _, vjp_plain = jax.vjp(_instance_norm_autodiff, x)  # what autodiff kept
     assert any(r.dtype == jnp.float32 for r in jax.tree_util.tree_leaves(vjp_plain) if getattr(r, "size", 0) == x.size)

@@ -40,28 +40,25 @@ ENV = "RGBNIR_RELEASE_SRC"
 RAFT_STEREO_ENV = "RGBNIR_RAFT_STEREO_SRC"
 
 
-def release_source() -> pathlib.Path | None:
-    """The release clone named by `RGBNIR_RELEASE_SRC`, if it holds `net/feature_fusion.py`, else None."""
-    src = os.environ.get(ENV)
+def _clone(env: str, marker: str, repo: str) -> pathlib.Path | None:
+    """The clone named by the environment variable `env`, if it holds `marker`; None when `env` is unset."""
+    src = os.environ.get(env)
     if not src:
         return None
     path = pathlib.Path(src).expanduser()
-    if not (path / "net" / "feature_fusion.py").is_file():
-        raise ValueError(f"{ENV}={src!r}: no net/feature_fusion.py there (a clone of "
-                         "divisonofficer/Pixel_aligned_RGB_NIR_Stereo is expected)")
+    if not (path / marker).is_file():
+        raise ValueError(f"{env}={src!r}: no {marker} there (a clone of {repo} is expected)")
     return path
+
+
+def release_source() -> pathlib.Path | None:
+    """The release clone named by `RGBNIR_RELEASE_SRC`, if it holds `net/feature_fusion.py`, else None."""
+    return _clone(ENV, "net/feature_fusion.py", "divisonofficer/Pixel_aligned_RGB_NIR_Stereo")
 
 
 def raft_stereo_source() -> pathlib.Path | None:
     """The princeton-vl/RAFT-Stereo clone named by `RGBNIR_RAFT_STEREO_SRC`, if it holds core/raft_stereo.py."""
-    src = os.environ.get(RAFT_STEREO_ENV)
-    if not src:
-        return None
-    path = pathlib.Path(src).expanduser()
-    if not (path / "core" / "raft_stereo.py").is_file():
-        raise ValueError(f"{RAFT_STEREO_ENV}={src!r}: no core/raft_stereo.py there (a clone of "
-                         "princeton-vl/RAFT-Stereo is expected)")
-    return path
+    return _clone(RAFT_STEREO_ENV, "core/raft_stereo.py", "princeton-vl/RAFT-Stereo")
 
 
 def _import_from(src: pathlib.Path, module: str, name: str):
@@ -101,6 +98,23 @@ def _images(h: int, w: int, seed: int):
     return rgb, nir, flow
 
 
+def _train_step(loss_fn, opt, params, sched=None):
+    """One optimiser step as the references' trainers take it: backward, clip the norm at 1.0, step."""
+    import torch
+
+    def step():
+        loss = loss_fn()
+        opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(params, 1.0)
+        opt.step()
+        if sched is not None:
+            sched.step()
+        return float(loss.detach())
+
+    return step
+
+
 def raft_stereo_step_setup(src: pathlib.Path, h: int, w: int, iters: int, seed: int = 0):
     """`setup()` for `Case`: one princeton-vl `train_stereo.py` step on a random pair, as a callable."""
 
@@ -112,17 +126,8 @@ def raft_stereo_step_setup(src: pathlib.Path, h: int, w: int, iters: int, seed: 
         sched = torch.optim.lr_scheduler.OneCycleLR(opt, 2e-4, 100_100, pct_start=0.01, cycle_momentum=False,
                                                     anneal_strategy="linear")
         rgb, _, flow = _images(h, w, seed)
-
-        def step():
-            loss = _sequence_loss(model(rgb, torch.roll(rgb, -8, 3), iters=iters), flow)
-            opt.zero_grad()
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
-            opt.step()
-            sched.step()
-            return float(loss.detach())
-
-        return step, ()
+        loss = lambda: _sequence_loss(model(rgb, torch.roll(rgb, -8, 3), iters=iters), flow)
+        return _train_step(loss, opt, list(model.parameters()), sched), ()
 
     return setup
 
@@ -163,17 +168,12 @@ def image_fusion_step_setup(src: pathlib.Path, stereo_src: pathlib.Path, h: int,
         rgb, nir, flow = _images(h, w, seed)
         rgb_r, nir_r = torch.roll(rgb, -8, 3), torch.roll(nir, -8, 3)
 
-        def step():
+        def loss():
             fused = fusion([rgb, rgb_r], [nir, nir_r])
-            loss = _sequence_loss(stereo(fused[:1], fused[1:], iters=iters), flow)
-            loss = loss + 150 * _photometric(fused / 255, torch.cat([rgb, rgb_r]) / 255).mean()
-            opt.zero_grad()
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(params, 1.0)
-            opt.step()
-            return float(loss.detach())
+            disparity_loss = _sequence_loss(stereo(fused[:1], fused[1:], iters=iters), flow)
+            return disparity_loss + 150 * _photometric(fused / 255, torch.cat([rgb, rgb_r]) / 255).mean()
 
-        return step, ()
+        return _train_step(loss, opt, params), ()
 
     return setup
 
@@ -184,10 +184,7 @@ def release_step_setup(src: pathlib.Path, h: int, w: int, iters: int, seed: int 
     def setup():
         import torch
 
-        if str(src) not in sys.path:
-            sys.path.insert(0, str(src))
-        from net.feature_fusion import RAFTStereoFusion
-
+        RAFTStereoFusion = _import_from(src, "net.feature_fusion", "RAFTStereoFusion")
         args = types.SimpleNamespace(
             hidden_dims=[128] * 3, n_gru_layers=3, n_downsample=2, shared_backbone=False, shared_fusion=True,
             fusion="bAFF", context_norm="batch", corr_levels=4, corr_radius=4, corr_implementation="reg",
@@ -199,21 +196,12 @@ def release_step_setup(src: pathlib.Path, h: int, w: int, iters: int, seed: int 
         model.freeze_raft()
         params = [p for p in model.parameters() if p.requires_grad]
         opt = torch.optim.AdamW(params, lr=1e-5, weight_decay=1e-4)
-        rng = np.random.default_rng(seed)
-        rgb = torch.from_numpy(rng.integers(0, 256, (1, 3, h, w)).astype(np.float32))
-        nir = torch.from_numpy(rng.integers(0, 256, (1, 1, h, w)).astype(np.float32))
-        disparity = torch.from_numpy(rng.uniform(0, 64, (1, 1, h, w)).astype(np.float32))
+        rgb, nir, flow = _images(h, w, seed)
 
-        def step():
+        def loss():  # the release's gamma 0.9, not adjusted to the number of predictions
             preds = model(rgb, torch.roll(rgb, -8, 3), nir, torch.roll(nir, -8, 3), iters=iters)
-            n = len(preds)
-            loss = sum(0.9 ** (n - i - 1) * (p + disparity).abs().mean() for i, p in enumerate(preds))
-            opt.zero_grad()
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(params, 1.0)
-            opt.step()
-            return float(loss.detach())
+            return sum(0.9 ** (len(preds) - i - 1) * (p - flow).abs().mean() for i, p in enumerate(preds))
 
-        return step, ()
+        return _train_step(loss, opt, params), ()
 
     return setup

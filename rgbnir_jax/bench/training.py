@@ -42,9 +42,25 @@ YNNPACK):
     now written out over the 9 neighbours, `models.upsample`).
   RAFT-Stereo fine-tuning, bfloat16 (160 x 352 / 4, 4.1 s): 35 % the trainable encoders' backward (fnet's
     full-resolution layer1 and layer2.0 convolutions 0.55 s), 18 % their forward, 12 % the loop, and of the
-    unnamed 33 % 0.39 s in reduce-window kernels (XLA's tree rewrite of the instance norms' full-resolution
-    sums).  Fixed on the way: XLA's own weight gradient inside the scanned loop was 40-150x slower than
-    per-tap products, which now serve every stride-1 kernel (the step 2.0x -> 1.14x the reference's).
+    unnamed 33 % 0.39 s in reduce-window kernels.  Fixed on the way: XLA's own weight gradient inside the
+    scanned loop was 40-150x slower than per-tap products, which now serve every stride-1 kernel (the step
+    2.0x -> 1.14x the reference's).  Then (3.7 s traced -> 3.1 s): the reduce-windows were the convolutions'
+    bias gradients, which JAX's transpose summed in bfloat16 (XLA rounds every partial sum, 4 % off, and
+    runs them as a single-threaded tree of windows, 17 ms each at full resolution): now summed in float32
+    (`models.layers.add_bias`); XLA's stride-2 gradients (layer2.0 / layer3.0 and their shortcuts: 3x3
+    weight gradient 174 ms, input gradient 61 ms) are hand-written (`models.conv_vjp.strided_input_grad`);
+    the update block's convolution inputs were stacked through float32 copies of the whole stack each
+    iteration (now as bits, `models.residual_bits`); instance norm's gradient kept x - mean in float32
+    (now x itself, `models.layers.instance_norm`: temps 1.08 -> 0.81 GB).  Now: fnet's backward 0.85 s and
+    forward 0.42 s, the loop 0.70 s, cnet 0.48 s, and of 1.0 s unnamed fusions 0.25 s transposing g for the
+    weight gradients ((N, H, W, Cout) -> (Cout, P)) and 0.14 s cutting out the per-tap windows: the
+    per-tap formulation's own traffic, which XLA's CPU copies move at 2-4 GB/s.
+  image fusion, bfloat16 (160 x 352 / 4, 3.7 s traced): HSVNet's frozen encoder on 4 full-resolution
+    images 0.9 s (XLA's float32 convolutions at ~130 GFLOP/s; the release's oneDNN ran these ~1.5x faster
+    inside its step), RAFT-Stereo's encoders forward and input-gradient backward 1.2 s, the loop 0.42 s
+    (the release's loop took ~0.7 s).  The frozen encoders (HSVNet's, the feature-fusion fnet) now run their
+    full-resolution layers in float32 (`BasicEncoder.stem_dtype`), which saves a bfloat16 round trip per
+    activation (XLA's CPU backend rounds through float32 at every bfloat16 elementwise op).
 
 Where the memory goes (160 x 352 / 4, bfloat16: the process's resident set by stage, XLA's buffer
 assignment and live ranges from `--xla_dump_to`): importing jax and the trainer's libraries 0.27 GB; the

@@ -96,9 +96,10 @@ def forward_conv(x: jax.Array, kernel: jax.Array, stride: int, padding: int) -> 
     return _xla_conv(x, kernel, stride, padding)
 
 
-def _custom_ok(kernel_shape, stride: int, padding: int) -> bool:
+def _custom_ok(kernel_shape, padding: int) -> bool:
+    """Whether the hand-written gradients serve this convolution (any stride)."""
     kh, kw = kernel_shape[:2]
-    return stride >= 1 and kh == kw and 0 <= padding <= kh - 1
+    return kh == kw and 0 <= padding <= kh - 1
 
 
 def input_grad(g: jax.Array, kernel: jax.Array, padding: int) -> jax.Array:
@@ -180,7 +181,7 @@ def _fwd(x, kernel, stride, padding):
     # symbolic_zeros: x and kernel arrive as CustomVJPPrimal(value, perturbed).  x is kept only when a gradient
     # reads it: the weight gradient, or JAX's input gradient for the cases not written here.  With the update block
     # frozen, the refinement loop stores none of its convolutions' inputs.
-    x_needed = kernel.perturbed or (x.perturbed and not _custom_ok(kernel.value.shape, stride, padding))
+    x_needed = kernel.perturbed or (x.perturbed and not _custom_ok(kernel.value.shape, padding))
     y = forward_conv(x.value, kernel.value, stride, padding)
     size = jnp.zeros(x.value.shape[1:3] + (0,), x.value.dtype)  # x's (H, W) as a shape: no data
     return y, (to_bits(x.value) if x_needed else None, kernel.value, size)
@@ -192,7 +193,7 @@ def _bwd(stride, padding, residuals, g):
     if isinstance(g, jax.custom_derivatives.SymbolicZero):
         return None, None
     k = kernel.shape[0]
-    if _custom_ok(kernel.shape, stride, padding):  # computed even when x is not perturbed: then it is dead code
+    if _custom_ok(kernel.shape, padding):  # computed even when x is not perturbed: then it is dead code
         if stride == 1:
             dx = input_grad(g, kernel, padding)
         else:
@@ -203,7 +204,7 @@ def _bwd(stride, padding, residuals, g):
         dx = None
     if x is None:  # the kernel is not perturbed
         dw = None
-    elif _custom_ok(kernel.shape, stride, padding):
+    elif _custom_ok(kernel.shape, padding):
         dw = weight_grad(x, g, k, padding, stride).astype(kernel.dtype)
     else:
         dw = _xla_vjp(x, kernel, g, stride, padding, wrt=1)

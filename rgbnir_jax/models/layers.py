@@ -15,6 +15,7 @@ import jax.numpy as jnp
 
 from rgbnir_jax.models import conv_vjp
 from rgbnir_jax.models.init import declared
+from rgbnir_jax.models.residual_bits import from_bits, to_bits
 
 Dtype = Any
 
@@ -98,8 +99,9 @@ def instance_norm(x: jax.Array, eps: float = 1e-5) -> jax.Array:
 
     (N, H, W, C) -> the same shape and dtype; statistics in float32.  The gradient keeps x in its own dtype
     and the (N, 1, 1, C) statistics, and recomputes x_hat: dx = r (g - mean(g) - x_hat mean(g x_hat)),
-    r = 1 / sqrt(var + eps).  Autodiff kept x - mean in float32 instead, twice the bytes of a bfloat16 x
-    (0.13 GB of a 160 x 352 RAFT-Stereo fine-tuning step's peak, in `fnet` at full resolution).
+    r = 1 / sqrt(var + eps).  Autodiff kept x - mean in float32 instead, twice the bytes of a bfloat16 x,
+    and XLA kept the forward's float32 copy of x alive for the backward's (together 0.27 GB of a 160 x 352
+    RAFT-Stereo fine-tuning step's temporaries, in `fnet` at full resolution).
     """
     xf, mean, r = _instance_stats(x, eps)
     return ((xf - mean) * r).astype(x.dtype)
@@ -107,11 +109,12 @@ def instance_norm(x: jax.Array, eps: float = 1e-5) -> jax.Array:
 
 def _instance_norm_fwd(x, eps):
     xf, mean, r = _instance_stats(x, eps)
-    return ((xf - mean) * r).astype(x.dtype), (x, mean, r)
+    return ((xf - mean) * r).astype(x.dtype), (to_bits(x), mean, r)
 
 
 def _instance_norm_bwd(eps, residuals, g):
     x, mean, r = residuals
+    x = from_bits(x)
     # the barrier keeps XLA from sharing the forward's float32 copy of x with this one (and keeping it alive)
     x_hat = (jax.lax.optimization_barrier(x).astype(mean.dtype) - mean) * r
     gf = g.astype(mean.dtype)
