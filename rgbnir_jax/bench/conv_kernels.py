@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rgbnir_jax.bench.common import Case
+from rgbnir_jax.models.conv_vjp import _shifted_products
 from rgbnir_jax.models.winograd import winograd_conv3x3
 
 # (N, H, W, Cin) -> Cout
@@ -33,16 +34,7 @@ def _fn(method: str):
         return y + b.astype(x.dtype)
 
     def shifted(x, k, b):
-        k = k.astype(x.dtype)
-        n, h, w, _ = x.shape
-        xp = jnp.pad(x, ((0, 0), (1, 1), (1, 1), (0, 0)))
-        y = None
-        for dy in range(3):
-            for dx in range(3):
-                tap = jnp.einsum("nhwc,co->nhwo", xp[:, dy:dy + h, dx:dx + w], k[dy, dx],
-                                 preferred_element_type=jnp.float32)
-                y = tap if y is None else y + tap
-        return y.astype(x.dtype) + b.astype(x.dtype)
+        return _shifted_products(x, k.astype(x.dtype), 1) + b.astype(x.dtype)
 
     fns = {
         "native": native,
