@@ -2,6 +2,12 @@
 
 Tests find the shared folder through `$RGBNIR_SHARED`, else `../shared` beside the checkout.  Without it a
 test that needs it skips with the reason; under CI (`CI=true`) a missing fixture is a failure, never a skip.
+
+Every program the tests compile, here and in the subprocesses they start (`xla_flags`), is compiled with
+XLA's LLVM backend at optimisation level 0 (`TEST_XLA_FLAGS`): the same HLO and the same library kernels
+(YNNPACK, Eigen) with unoptimised loops between them, compiled in about half the time (the tiny config's train
+step 12.7 -> 4.7 s on 2 cores), and the suite is mostly compilation.  Speed is measured by
+`python -m rgbnir_jax.bench`, never by the tests.
 """
 
 from __future__ import annotations
@@ -13,6 +19,17 @@ import numpy as np
 import pytest
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+TEST_XLA_FLAGS = ("--xla_backend_optimization_level=0",)
+
+
+def xla_flags(*extra: str) -> str:
+    """XLA_FLAGS for a subprocess a test starts: the tests' flags and `extra` (the caller's XLA_FLAGS dropped)."""
+    return " ".join((*TEST_XLA_FLAGS, *extra))
+
+
+# Read when JAX creates its backend, which no test has done while pytest loads this file.
+os.environ["XLA_FLAGS"] = " ".join((os.environ.get("XLA_FLAGS", ""), *TEST_XLA_FLAGS)).strip()
 
 
 def shared_root() -> pathlib.Path:

@@ -36,7 +36,7 @@ import ml_collections
 import numpy as np
 import pytest
 
-from conftest import require_shared
+from conftest import require_shared, xla_flags
 from train_helpers import REPO, check_one_run
 
 DOCS = [REPO / "README.md", REPO / "data" / "README.md", REPO / "acquisition" / "README.md",
@@ -174,10 +174,8 @@ def _middlebury(ws: pathlib.Path) -> None:
 
 
 def _env(cache: pathlib.Path) -> dict:
-    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
-    env.update(JAX_PLATFORMS="cpu", PYTHONPATH=str(REPO), JAX_COMPILATION_CACHE_DIR=str(cache),
-               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
-    return env
+    return dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(REPO), JAX_COMPILATION_CACHE_DIR=str(cache),
+                JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0", XLA_FLAGS=xla_flags())
 
 
 def _launch(argv: list[str], ws: pathlib.Path, cache: pathlib.Path, stdin: str | None = None):

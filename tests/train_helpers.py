@@ -13,6 +13,8 @@ import sys
 
 import numpy as np
 
+from conftest import xla_flags
+
 REPO = pathlib.Path(__file__).resolve().parents[1]
 
 # The smallest network every config accepts: 16 channels, one GRU level, a 2-level correlation pyramid of
@@ -64,8 +66,8 @@ def tiny_flags(**overrides) -> list[str]:
 
 def launch_train(args: list[str], env_extra: dict) -> subprocess.Popen:
     """`python train.py --config configs/tiny.py ARGS` on the CPU, output captured."""
-    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
-    env.update(JAX_PLATFORMS="cpu", PYTHONPATH=str(REPO), **env_extra)
+    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(REPO), **env_extra)
+    env["XLA_FLAGS"] = xla_flags(env_extra.get("XLA_FLAGS", ""))
     return subprocess.Popen([sys.executable, str(REPO / "train.py"), "--config", str(REPO / "configs/tiny.py"),
                              *args], env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True)
