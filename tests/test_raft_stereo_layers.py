@@ -5,6 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rgbnir_jax.models.corr import build_corr_pyramid, lookup_corr
+from rgbnir_jax.models.init import declared_shapes, fresh_variables, unboxed_shapes
 from rgbnir_jax.models.layers import add_bias, instance_norm
 from rgbnir_jax.models.upsample import convex_upsample, pool2x, resize_align_corners
 
@@ -102,12 +103,13 @@ def test_encoder_per_sample_equals_the_batched_encoder():
     for norm in ("instance", "batch"):
         batched = BasicEncoder(output_dim=32, norm_fn=norm, downsample=2, per_sample=False)
         scanned = BasicEncoder(output_dim=32, norm_fn=norm, downsample=2, per_sample=True)
-        variables = batched.init(jax.random.PRNGKey(0), x)
-        assert (jax.tree_util.tree_structure(scanned.init(jax.random.PRNGKey(0), x))
+        variables = fresh_variables(declared_shapes(batched, x))
+        assert (jax.tree_util.tree_structure(unboxed_shapes(declared_shapes(scanned, x)))
                 == jax.tree_util.tree_structure(variables))
-        a, b = np.asarray(batched.apply(variables, x)), np.asarray(scanned.apply(variables, x))
+        apply_batched = jax.jit(batched.apply)
+        a, b = np.asarray(apply_batched(variables, x)), np.asarray(jax.jit(scanned.apply)(variables, x))
         np.testing.assert_allclose(b, a, atol=1e-5 * np.abs(a).max())
-        single = np.asarray(batched.apply(variables, x[1:2]))  # and each image alone gives its row
+        single = np.asarray(apply_batched(variables, x[1:2]))  # and each image alone gives its row
         np.testing.assert_allclose(b[1:2], single, atol=1e-5 * np.abs(a).max())
 
 
@@ -119,12 +121,12 @@ def test_encoder_stem_dtype_runs_the_full_resolution_layers_in_float32():
 
     x = jnp.asarray(np.random.default_rng(4).uniform(-1, 1, (2, 32, 48, 3)).astype(np.float32))
     f32 = BasicEncoder(output_dim=32, norm_fn="instance", downsample=2)
-    variables = f32.init(jax.random.PRNGKey(0), x)
-    want = np.asarray(f32.apply(variables, x))
+    variables = fresh_variables(declared_shapes(f32, x))
+    want = np.asarray(jax.jit(f32.apply)(variables, x))
     errors = {}
     for stem in (None, jnp.float32):
         model = BasicEncoder(output_dim=32, norm_fn="instance", downsample=2, dtype=jnp.bfloat16, stem_dtype=stem)
-        assert (jax.tree_util.tree_structure(model.init(jax.random.PRNGKey(0), x))
+        assert (jax.tree_util.tree_structure(unboxed_shapes(declared_shapes(model, x)))
                 == jax.tree_util.tree_structure(variables))
         jaxpr = jax.make_jaxpr(lambda v, x: model.apply(v, x))(variables, x.astype(jnp.bfloat16))
         convs = [e for e in jaxpr.eqns if e.primitive.name.startswith("custom_vjp") and len(e.invars) == 2
@@ -132,9 +134,10 @@ def test_encoder_stem_dtype_runs_the_full_resolution_layers_in_float32():
         dtypes = [e.invars[0].aval.dtype for e in convs]
         assert len(dtypes) == 16  # conv1, 4 in layer1, 5 + 5 in layer2-3 (with their shortcuts), conv2
         assert dtypes[:5] == [jnp.dtype(stem or jnp.bfloat16)] * 5 and set(dtypes[5:]) == {jnp.dtype(jnp.bfloat16)}
-        out = np.asarray(model.apply(variables, x), np.float32)
+        out = np.asarray(jax.jit(model.apply)(variables, x), np.float32)
         errors[stem] = np.abs(out - want).mean()
     assert errors[jnp.float32] < 0.8 * errors[None], errors
+
 
 def test_bias_gradient_sums_bfloat16_cotangents_in_float32():
     """`add_bias`: forward y + bias in y's dtype; the float32 bias's gradient is the float32 sum of the

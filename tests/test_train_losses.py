@@ -30,18 +30,21 @@ def test_sequence_loss_masks_invalid_and_large_disparities():
     np.testing.assert_allclose([m["epe"], m["px1"], m["px3"], m["px5"]], [2.25, 0.5, 0.5, 1.0], rtol=1e-6)
 
 
+_lidar_loss = jax.jit(losses.lidar_loss, static_argnames=("radius", "max_points"))
+
+
 def test_lidar_loss_is_l1_of_depth_over_the_box():
     h, w, r = 20, 24, 2
     disp = jnp.full((1, h, w), 4.0)
     target = jnp.full((1, h, w), jnp.nan).at[0, 10, 12].set(5.0)
     valid = jnp.isfinite(target)
     fx, b = jnp.array([100.0]), jnp.array([0.1])
-    loss = losses.lidar_loss(disp, target, valid, fx, b, radius=r, max_points=8)
+    loss = _lidar_loss(disp, target, valid, fx, b, radius=r, max_points=8)
     np.testing.assert_allclose(float(loss), abs(10 / 4 - 10 / 5), rtol=1e-6)
     # a point in the corner counts only the in-image part of its box; a wrong pixel inside it raises the loss
     target2 = target.at[0, 0, 0].set(4.0)
     disp2 = disp.at[0, 1, 1].set(2.0)
-    loss2 = losses.lidar_loss(disp2, target2, jnp.isfinite(target2), fx, b, radius=r, max_points=8)
+    loss2 = _lidar_loss(disp2, target2, jnp.isfinite(target2), fx, b, radius=r, max_points=8)
     expected = (25 * 0.5 + (8 * 0 + abs(5 - 2.5))) / (25 + 9)
     np.testing.assert_allclose(float(loss2), expected, rtol=1e-5)
 
@@ -74,17 +77,18 @@ def test_lidar_loss_on_sampled_points_is_the_hand_computed_mean():
     disp = jnp.full((1, h, w), 2.5)  # depth 2 everywhere
     valid = jnp.isfinite(target)
     key = jax.random.key(7)
-    loss = losses.lidar_loss(disp, target, valid, fx, b, radius=r, max_points=2, key=key)
-    idx, ok = losses.lidar_points(valid[0], 2, jax.random.split(key, 1)[0])
+    loss = _lidar_loss(disp, target, valid, fx, b, radius=r, max_points=2, key=key)
+    idx, ok = jax.jit(losses.lidar_points, static_argnums=1)(valid[0], 2, jax.random.split(key, 1)[0])
     per_point = {1 * w + 1: (9, 9 * abs(2 - 5.0)), 3 * w + 4: (9, 9 * abs(2 - 2.5)), 5 * w + 7: (4, 4 * abs(2 - 1.0))}
     chosen = [per_point[int(i)] for i in np.asarray(idx)[np.asarray(ok)]]
     assert len(chosen) == 2
     np.testing.assert_allclose(float(loss), sum(e for _, e in chosen) / sum(n for n, _ in chosen), rtol=1e-6)
-    everything = losses.lidar_loss(disp, target, valid, fx, b, radius=r, max_points=8)
+    everything = _lidar_loss(disp, target, valid, fx, b, radius=r, max_points=8)
     np.testing.assert_allclose(float(everything), (27 + 4.5 + 4) / 22, rtol=1e-6)
     # the sequence loss scores every update on the same points
     preds = jnp.stack([disp, disp])
-    seq = losses.lidar_sequence_loss(preds, target, valid, fx, b, radius=r, max_points=2, key=key, gamma=0.9)
+    seq = jax.jit(losses.lidar_sequence_loss, static_argnames=("radius", "max_points"))(
+        preds, target, valid, fx, b, radius=r, max_points=2, key=key, gamma=0.9)
     np.testing.assert_allclose(float(seq), float(loss) * float(jnp.sum(losses.sequence_weights(2))), rtol=1e-6)
 
 
@@ -117,7 +121,7 @@ def test_ssim_and_image_loss():
 def test_losses_have_finite_gradients():
     disp = jnp.full((1, 8, 16), 2.0)
     img = jnp.asarray(np.random.default_rng(2).uniform(0, 255, (1, 8, 16, 3)), jnp.float32)
-    g = jax.grad(lambda d: losses.photometric_warp_loss(d, img, img))(disp)
+    g = jax.jit(jax.grad(lambda d: losses.photometric_warp_loss(d, img, img)))(disp)
     assert np.isfinite(np.asarray(g)).all() and np.abs(np.asarray(g)).sum() > 0
 
 
