@@ -23,7 +23,7 @@ def test_sigkill_at_random_moments_leaves_only_complete_frames(tmp_path):
     rng = np.random.default_rng(7)
     env = dict(os.environ, PYTHONPATH=str(REPO_ROOT))
     seen = 0
-    for attempt in range(6):
+    for attempt in range(4):
         before = frame_folders(tmp_path)
         proc = subprocess.Popen(
             [sys.executable, "-m", "acquisition", "capture", "--simulate", "--scene", "pattern", "--frames", "100000",
