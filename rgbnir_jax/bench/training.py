@@ -61,6 +61,13 @@ YNNPACK):
     (the release's loop took ~0.7 s).  The frozen encoders (HSVNet's, the feature-fusion fnet) now run their
     full-resolution layers in float32 (`BasicEncoder.stem_dtype`), which saves a bfloat16 round trip per
     activation (XLA's CPU backend rounds through float32 at every bfloat16 elementwise op).
+  Other kernels for those full-resolution convolutions (one process, the candidates compiled with their own
+    `compiler_options` and timed in turns; 4 x 160 x 352, 3x3, 64 -> 64): this jaxlib's oneDNN convolution
+    rewriter is compiled out (`xla_cpu_experimental_onednn_custom_call` leaves the convolutions as they are);
+    XLA's Eigen convolution (YNNPACK's convolution fusion off) is as fast as YNNPACK's (100 vs 103 ms float32);
+    oneDNN's dot fusions (`xla_cpu_use_onednn`, INDIVIDUAL_DOT) are 1.1-1.5x faster than YNNPACK's float32
+    products at the weight-gradient shapes but 2.5-3x slower in bfloat16; Winograd F(2x2, 3x3) and F(4x4, 3x3)
+    in float32 are 1.4-2.2x slower than XLA's convolution (their transforms run on XLA's elementwise kernels).
 
 Where the memory goes (160 x 352 / 4, bfloat16: the process's resident set by stage, XLA's buffer
 assignment and live ranges from `--xla_dump_to`): importing jax and the trainer's libraries 0.27 GB; the
