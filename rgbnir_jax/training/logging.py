@@ -9,6 +9,7 @@ import json
 import math
 import pathlib
 import subprocess
+import sys
 import time
 
 import jax
@@ -30,6 +31,24 @@ def git_revision(repo: str | pathlib.Path | None = None) -> str:
     return (sha or "unknown") + (" (dirty)" if dirty else "")
 
 
+def _summary_writer(logdir: pathlib.Path):
+    """tensorboardX's `SummaryWriter` for `logdir`, imported without torch.
+
+    tensorboardX's writer module imports torch whenever torch is installed (the `.[torch]` extra), only to
+    accept torch tensors, which this logger never passes: that cost every training process 2 s and 0.22 GB of
+    resident memory (measured: 176 -> 398 MB).  While tensorboardX is imported, `sys.modules["torch"] = None`
+    makes that `import torch` fail as if torch were absent; a torch imported before or after is untouched."""
+    block = "torch" not in sys.modules
+    if block:
+        sys.modules["torch"] = None
+    try:
+        from tensorboardX import SummaryWriter
+    finally:
+        if block and sys.modules.get("torch", False) is None:
+            del sys.modules["torch"]
+    return SummaryWriter(str(logdir))
+
+
 def _plain(x):
     x = float(x)
     return x if math.isfinite(x) else None
@@ -49,9 +68,7 @@ class RunLogger:
             return
         self.workdir.mkdir(parents=True, exist_ok=True)
         self.file = open(self.workdir / "metrics.jsonl", "a")
-        from tensorboardX import SummaryWriter  # here, not at import: it imports torch when torch is installed
-
-        self.tb = SummaryWriter(str(self.workdir / "tb"))
+        self.tb = _summary_writer(self.workdir / "tb")
         if progress:
             self.bar = tqdm(total=total_steps, initial=start_step, desc="train", unit="step", dynamic_ncols=True)
 
