@@ -25,7 +25,7 @@ TEST_XLA_FLAGS = ("--xla_backend_optimization_level=0",)
 
 def xla_flags(*extra: str) -> str:
     """XLA_FLAGS for a subprocess a test starts: the tests' flags and `extra` (the caller's XLA_FLAGS dropped)."""
-    return " ".join((*TEST_XLA_FLAGS, *extra))
+    return " ".join(flag for flag in (*TEST_XLA_FLAGS, *extra) if flag)
 
 
 # Read when JAX creates its backend, which no test has done while pytest loads this file.

@@ -197,7 +197,7 @@ def _bwd(stride, padding, residuals, g):
         if stride == 1:
             dx = input_grad(g, kernel, padding)
         else:
-            dx = strided_input_grad(g, kernel.astype(g.dtype), stride, padding, size.shape[:2])
+            dx = strided_input_grad(g, kernel, stride, padding, size.shape[:2])
     elif x is not None:
         dx = _xla_vjp(x, kernel, g, stride, padding, wrt=0)
     else:  # x not perturbed (it would have been kept)
