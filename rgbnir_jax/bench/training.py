@@ -68,6 +68,20 @@ YNNPACK):
     oneDNN's dot fusions (`xla_cpu_use_onednn`, INDIVIDUAL_DOT) are 1.1-1.5x faster than YNNPACK's float32
     products at the weight-gradient shapes but 2.5-3x slower in bfloat16; Winograd F(2x2, 3x3) and F(4x4, 3x3)
     in float32 are 1.4-2.2x slower than XLA's convolution (their transforms run on XLA's elementwise kernels).
+  Two cores against one (`taskset -c 0`): the fine-tuning step takes 3.77 s on one core and 2.5-2.6 s on two
+    (1.45x), the reference's 5.3 s and 2.6 s (2.0x; its two threads pinned to one core).  Less work, less
+    parallel: the weight gradients' products have a (Cout, Cin) = 64 x 64 output, which YNNPACK does not split
+    (it splits the output, not the P-long contraction: 64 x 112640 x 64 in bfloat16 takes 2.9 ms on one core
+    or two), and the full-resolution ones are memory-bound (~9 GB/s of operands).  Tried and slower for
+    3x3 64 -> 64 at 2 x 160 x 352 (93 ms now): P split into independent halves or quarters (85-102 ms), a scan
+    over bands of 2-16 rows with per-tap or im2col products (117-164 ms), one im2col product (203 ms), windows
+    as contiguous slices of the flattened padded rows (125 ms); the scheduler flags
+    (`xla_cpu_scheduler_type=CPU_SCHEDULER_TYPE_CONCURRENCY_OPTIMIZED`) change nothing.
+  Page faults: each step maps its temporary buffer (774 MB at 160 x 352 / 4) afresh, 200k minor faults and
+    0.4 s of system time a step.  glibc settings that keep it mapped (`MALLOC_ARENA_MAX=1`,
+    `MALLOC_MMAP_MAX_=0`, a high trim threshold) remove the faults but not the time (2.535 vs 2.532 s,
+    interleaved) and raise the peak RSS from 1.89 to 2.61 GB; transparent huge pages for the heap
+    (`GLIBC_TUNABLES=glibc.malloc.hugetlb=1`) ran 1.7x slower beside another process (compaction stalls).
 
 Where the memory goes (160 x 352 / 4, bfloat16: the process's resident set by stage, XLA's buffer
 assignment and live ranges from `--xla_dump_to`): importing jax and the trainer's libraries 0.27 GB; the
