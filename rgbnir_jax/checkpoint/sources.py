@@ -1,4 +1,10 @@
-"""Where checkpoints come from: `.pth` (PyTorch), `.npz`, `.safetensors`, mappings, orbax directories."""
+"""Where checkpoints come from: `.pth` (PyTorch), `.npz`, `.safetensors`, mappings, orbax directories.
+
+Reading a file that is not what its name says (truncated, flipped bytes, an orbax folder missing a file, a
+training workdir instead of a model) raises `UnreadableCheckpointError`, a ValueError naming the path and
+what is wrong on one line; a checkpoint `save_variables` wrote is checked against its stored digest
+(`CheckpointCorruptError`).  Saving lives in `saving.py` (re-exported here).
+"""
 
 from __future__ import annotations
 
@@ -8,12 +14,18 @@ import pathlib
 from typing import Any, Mapping
 
 import numpy as np
-import orbax.checkpoint as ocp
-import safetensors.numpy
 
 from rgbnir_jax.checkpoint.convert import variables_to_state_dict
+from rgbnir_jax.checkpoint.digest import check_tensor_digest
+from rgbnir_jax.checkpoint.saving import META_FILE, NPZ_META, save_variables, stored_metadata
+
+__all__ = ["META_FILE", "UnreadableCheckpointError", "read_metadata", "read_state_dict", "save_variables"]
 
 STATE_DICT_KEYS = ("model_state_dict", "state_dict")  # containers the releases use around the tensors
+
+
+class UnreadableCheckpointError(ValueError):
+    """A checkpoint file or folder cannot be read as the format its name says."""
 
 
 def _unwrap(obj: Any) -> Mapping[str, Any]:
@@ -23,6 +35,12 @@ def _unwrap(obj: Any) -> Mapping[str, Any]:
     return obj
 
 
+def _reason(err: BaseException) -> str:
+    lines = str(err).strip().splitlines()
+    text = " ".join(lines[0].split()) if lines else ""
+    return f"{type(err).__name__}: {text[:200]}" if text else type(err).__name__
+
+
 def _read_pth(path: pathlib.Path) -> dict[str, np.ndarray]:
     try:
         import torch
@@ -30,8 +48,50 @@ def _read_pth(path: pathlib.Path) -> dict[str, np.ndarray]:
         raise ImportError(f"reading the PyTorch checkpoint {path} needs PyTorch; install the extra with "
                           "`pip install 'rgbnir-jax[torch]'` (the CPU build is enough), or convert it to .npz "
                           "or .safetensors elsewhere") from err
-    obj = _unwrap(torch.load(path, map_location="cpu", weights_only=True))
+    try:
+        obj = _unwrap(torch.load(path, map_location="cpu", weights_only=True))
+    except Exception as err:  # noqa: BLE001 -- pickle, zip and torch's own errors all mean "not readable"
+        raise UnreadableCheckpointError(f"checkpoint {path} is not a readable PyTorch file ({_reason(err)})") \
+            from err
+    if not isinstance(obj, Mapping):
+        raise UnreadableCheckpointError(f"checkpoint {path} holds a {type(obj).__name__}, not a state dict")
     return {k: v.detach().cpu().numpy() for k, v in obj.items() if hasattr(v, "detach")}
+
+
+def _read_npz(path: pathlib.Path) -> dict[str, np.ndarray]:
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            prefix = "state_dict/"
+            names = [k for k in data.files if k.startswith(prefix)] or data.files
+            return {k[len(prefix):] if k.startswith(prefix) else k: data[k] for k in names if k != NPZ_META}
+    except Exception as err:  # noqa: BLE001 -- BadZipFile (truncated), bad CRC (flipped bytes), bad headers
+        raise UnreadableCheckpointError(f"checkpoint {path} is not a readable .npz file, truncated or damaged "
+                                        f"({_reason(err)})") from err
+
+
+def _read_safetensors(path: pathlib.Path) -> dict[str, np.ndarray]:
+    import safetensors.numpy
+
+    try:
+        return safetensors.numpy.load_file(str(path))
+    except Exception as err:  # noqa: BLE001 -- SafetensorError and friends
+        raise UnreadableCheckpointError(f"checkpoint {path} is not a readable .safetensors file, truncated or "
+                                        f"damaged ({_reason(err)})") from err
+
+
+def _restore_raw(path: pathlib.Path) -> Any:
+    import orbax.checkpoint as ocp
+
+    if (path / "config.json").is_file() and (path / "checkpoints").is_dir():
+        raise UnreadableCheckpointError(
+            f"{path} is a train.py workdir, not a model checkpoint; write its model with `python -m "
+            f"rgbnir_jax.training.extract {path} OUT.npz` and load OUT.npz")
+    try:
+        with ocp.StandardCheckpointer() as checkpointer:
+            return checkpointer.restore(path.absolute())
+    except Exception as err:  # noqa: BLE001 -- a missing shard or metadata file, bad bytes, not orbax at all
+        raise UnreadableCheckpointError(f"{path} is not a readable orbax checkpoint directory (missing or "
+                                        f"damaged files? {_reason(err)})") from err
 
 
 def read_state_dict(source: str | os.PathLike | Mapping[str, Any]) -> dict[str, np.ndarray]:
@@ -40,7 +100,7 @@ def read_state_dict(source: str | os.PathLike | Mapping[str, Any]) -> dict[str, 
     Accepts a mapping name -> array, an orbax checkpoint directory (as `save_variables` writes it; its flax
     variables are renamed to the reference's keys), or a path to a `.pth`/`.pt` (PyTorch; a dict holding
     `model_state_dict` or `state_dict` is unwrapped), `.npz` (keys may carry a `state_dict/` prefix, as the
-    parity fixtures do) or `.safetensors` file.
+    parity fixtures do) or `.safetensors` file.  A checkpoint with a stored digest is checked against it.
     """
     if isinstance(source, Mapping):
         return {k: np.asarray(v.detach().cpu().numpy() if hasattr(v, "detach") else v)
@@ -48,45 +108,20 @@ def read_state_dict(source: str | os.PathLike | Mapping[str, Any]) -> dict[str, 
     path = pathlib.Path(source)
     if not path.exists():
         raise FileNotFoundError(f"checkpoint {path} does not exist")
-    if path.is_dir():
-        return variables_to_state_dict(_restore_raw(path))
     suffix = path.suffix.lower()
-    if suffix in (".pth", ".pt", ".tar", ".ckpt"):
+    if path.is_dir():
+        tensors = variables_to_state_dict(_restore_raw(path))
+    elif suffix in (".pth", ".pt", ".tar", ".ckpt"):
         return _read_pth(path)
-    if suffix == ".npz":
-        with np.load(path, allow_pickle=False) as data:
-            prefix = "state_dict/"
-            names = [k for k in data.files if k.startswith(prefix)] or data.files
-            return {k[len(prefix):] if k.startswith(prefix) else k: data[k] for k in names
-                    if k != "meta_json"}
-    if suffix == ".safetensors":
-        return safetensors.numpy.load_file(str(path))
-    raise ValueError(f"checkpoint {path}: unknown format {suffix!r}; expected .pth, .npz, .safetensors or an "
-                     "orbax checkpoint directory")
-
-
-META_FILE = "rgbnir_meta.json"  # beside an orbax directory's contents; `meta_json` inside an .npz
-
-
-def save_variables(path: str | os.PathLike, variables: Any, metadata: Mapping[str, Any] | None = None, *,
-                   half: bool = False) -> pathlib.Path:
-    """Save a variables tree: an `.npz` of reference-named tensors when `path` ends in `.npz` (float16 with
-    `half`, half the size; loaders read them back as float32), else an orbax checkpoint directory
-    (atomically; overwrites).  `metadata` (JSON-able, e.g. the architecture) goes with it and comes back from
-    `read_metadata`."""
-    path = pathlib.Path(path).absolute()
-    meta = json.dumps(dict(metadata or {}))
-    if path.suffix.lower() == ".npz":
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tensors = variables_to_state_dict(variables)
-        if half:
-            tensors = {k: v.astype(np.float16) if v.dtype == np.float32 else v for k, v in tensors.items()}
-        np.savez_compressed(path, meta_json=np.array(meta), **tensors)
-        return path
-    with ocp.StandardCheckpointer() as checkpointer:
-        checkpointer.save(path, variables, force=True)
-    (path / META_FILE).write_text(meta)
-    return path
+    elif suffix == ".npz":
+        tensors = _read_npz(path)
+    elif suffix == ".safetensors":
+        tensors = _read_safetensors(path)
+    else:
+        raise ValueError(f"checkpoint {path}: unknown format {suffix!r}; expected .pth, .npz, .safetensors or "
+                         "an orbax checkpoint directory")
+    check_tensor_digest(tensors, read_metadata(path), f"checkpoint {path}")
+    return tensors
 
 
 def read_metadata(source: Any) -> dict:
@@ -94,20 +129,15 @@ def read_metadata(source: Any) -> dict:
     if source is None or isinstance(source, Mapping):
         return {}
     path = pathlib.Path(source)
-    try:
-        if path.is_dir() and (path / META_FILE).exists():
-            return json.loads((path / META_FILE).read_text())
-        if path.suffix.lower() == ".npz":
-            with np.load(path, allow_pickle=False) as data:
-                return json.loads(str(data["meta_json"])) if "meta_json" in data.files else {}
-    except (OSError, ValueError) as err:
-        raise ValueError(f"checkpoint {path}: unreadable metadata ({err})") from err
-    return {}
-
-
-def _restore_raw(path: pathlib.Path) -> Any:
-    with ocp.StandardCheckpointer() as checkpointer:
+    if path.is_dir() and (path / META_FILE).exists():
         try:
-            return checkpointer.restore(path.absolute())
-        except (ValueError, KeyError, FileNotFoundError) as err:
-            raise ValueError(f"{path} is not an orbax checkpoint directory: {err}") from err
+            meta = json.loads((path / META_FILE).read_text())
+        except (OSError, ValueError) as err:
+            raise UnreadableCheckpointError(f"checkpoint {path}: unreadable metadata {META_FILE} ({err})") from err
+    else:
+        meta = stored_metadata(path) if path.is_file() else None
+    if meta is None:
+        return {}
+    if not isinstance(meta, dict):
+        raise UnreadableCheckpointError(f"checkpoint {path}: its metadata is a {type(meta).__name__}, not a mapping")
+    return meta

@@ -3,7 +3,8 @@
 Every source becomes a state dict under the reference's key names (`rgbnir_jax.checkpoint.read_state_dict`:
 a `.pth` of the reference or the release (needs the `torch` extra), `.npz`, `.safetensors`, an orbax
 directory written by `model.save`, a mapping name -> array with or without `module.`), or None for fresh
-weights drawn with each layer's declared initialiser (`rgbnir_jax.models.init`).  The configuration is
+(random) weights drawn with each layer's declared initialiser (`rgbnir_jax.models.init`), with a
+`RandomWeightsWarning`.  The configuration is
 guessed from the tensors when not given, and the feature-fusion model starts from a RAFT-Stereo checkpoint of
 any kind of source, as the paper's training does.
 """
@@ -13,6 +14,7 @@ from __future__ import annotations
 import functools
 import os
 import pathlib
+import warnings
 from typing import Any, Mapping
 
 import jax
@@ -21,7 +23,7 @@ import jax.numpy as jnp
 from rgbnir_jax.checkpoint import (path_names, read_metadata, read_state_dict, state_dict_to_variables, strip_module_prefix,
                                    to_flax_array, torch_key)
 from rgbnir_jax.contract import parse_compute_dtype
-from rgbnir_jax.inference.models import FeatureFusionModel, ImageFusionModel, StereoModel
+from rgbnir_jax.inference.models import FeatureFusionModel, ImageFusionModel, RandomWeightsWarning, StereoModel
 from rgbnir_jax.inference.programs import CONFIG_TYPES, build_module, check_config
 from rgbnir_jax.models.config import FeatureFusionConfig, RAFTStereoConfig
 from rgbnir_jax.models.init import declared_shapes as module_shapes
@@ -128,7 +130,11 @@ def load_variables(kind: str, source: Source, config: Any = None, *, seed: int =
     state = None if source is None else read_state_dict(source)
     stored = read_metadata(source)
     if config is None and stored.get("kind") == kind and stored.get("config") is not None:
-        config = CONFIG_TYPES[kind](**stored["config"])  # the architecture `model.save` wrote
+        try:
+            config = CONFIG_TYPES[kind](**stored["config"])  # the architecture `model.save` wrote
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"checkpoint {source}: its stored architecture does not fit "
+                             f"{CONFIG_TYPES[kind].__name__} ({err}); pass config= explicitly") from err
     elif config is None and state is not None:
         config = guess(state)
     elif config is None:
@@ -136,6 +142,8 @@ def load_variables(kind: str, source: Source, config: Any = None, *, seed: int =
     check_config(kind, config)
     shapes = declared_shapes(kind, config)
     if state is None:
+        warnings.warn(f"{kind} model with random weights (source=None, seed={seed}): its outputs mean "
+                      "nothing until it is trained or loaded from a checkpoint", RandomWeightsWarning, stacklevel=3)
         return config, fresh_variables(shapes, seed)
     if kind == "feature_fusion" and is_raft_stereo_state(state):
         return config, from_raft_stereo(state, config, seed)[0]

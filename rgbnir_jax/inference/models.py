@@ -21,8 +21,13 @@ from rgbnir_jax.inference.programs import check_config, compiled_program
 from rgbnir_jax.models.attention import STATS_MODES
 
 
+class RandomWeightsWarning(UserWarning):
+    """A model was built with fresh random weights (`load_*_model(None)`): its outputs are not predictions."""
+
+
 def as_initial_disparity(value: Any, shape: tuple) -> jax.Array:
-    """Validate a warm start: (N, H, W) (or (H, W) when N = 1) finite disparity in pixels; float32 (N, H, W).
+    """Validate a warm start: (N, H, W) (or (H, W) when N = 1) finite, non-negative disparity in pixels;
+    float32 (N, H, W).
 
     `shape` is the images' (N, H, W).  Raises ValueError naming `init`.
     """
@@ -39,13 +44,32 @@ def as_initial_disparity(value: Any, shape: tuple) -> jax.Array:
     if tuple(value.shape) != tuple(shape):
         raise ValueError(f"init must be the images' (N, H, W) = {tuple(shape)} disparity, got shape "
                          f"{tuple(value.shape)}")
-    if not isinstance(value, jax.core.Tracer) and not np.all(np.isfinite(np.asarray(value))):
-        raise ValueError("init contains non-finite values (NaN or inf)")
+    if not isinstance(value, jax.core.Tracer):
+        host = np.asarray(value)
+        if not np.all(np.isfinite(host)):
+            raise ValueError("init contains non-finite values (NaN or inf)")
+        if host.min() < 0:
+            raise ValueError(f"init must be a non-negative disparity in pixels, got values down to "
+                             f"{float(host.min()):g}; clip a previous result with np.maximum(init, 0)")
     return jnp.asarray(value, jnp.float32)
+
+
+def check_not_unit_range(batch, name: str) -> None:
+    """Refuse a float image whose values all lie in 0..1 (and are not all 0): most likely a 0..1 image that
+    the models would read as almost black, since they take 0..255.  uint8 images and tracers are not checked."""
+    if np.dtype(batch.dtype) == np.uint8 or isinstance(batch, jax.core.Tracer):
+        return
+    high = float(np.max(np.asarray(batch)))
+    if 0 < high <= 1:
+        raise ValueError(f"{name} holds float values in [0, {high:g}]: images are read as 0..255, so this "
+                         f"looks like a 0..1 image; pass {name} * 255 (or uint8)")
 
 
 class CompiledModel:
     """A network with its variables (`{'params', 'batch_stats'}`, float32, the reference's names).
+
+    Image arguments are uint8 or float in 0..255; a float image whose maximum is in (0, 1] is refused as a
+    likely 0..1 image (`check_not_unit_range`).
 
     Subclasses set `kind` and `images` ((argument name, channels) per image input).
     """
@@ -63,6 +87,8 @@ class CompiledModel:
 
     def _validated(self, *values) -> list:
         batches = [as_image_batch(v, name, channels=c, allow_2d=c == 1) for v, (name, c) in zip(values, self.images)]
+        for batch, (name, _) in zip(batches, self.images):
+            check_not_unit_range(batch, name)
         (first, _), first_batch = self.images[0], batches[0]
         for (name, _), batch in zip(self.images[1:], batches[1:]):
             check_same_shape(first_batch, batch, first, name, channels_may_differ=True)
@@ -76,11 +102,15 @@ class CompiledModel:
             return program(self.variables, *images)
         return program(self.variables, *images, init=as_initial_disparity(init, images[0].shape[:3]))
 
-    def save(self, path) -> None:
-        """Write the variables with the architecture: an `.npz` (reference key names) when `path` ends in
-        `.npz`, else an orbax checkpoint directory.  The model's loader reads either back, config included."""
+    def save(self, path, *, overwrite: bool = False) -> None:
+        """Write the variables with the architecture and a digest of the tensors; the suffix picks the format:
+        `.npz` or `.safetensors` (reference key names), none for an orbax checkpoint directory; any other is
+        refused.  The model's loader reads it back, config included, and checks the digest.
+
+        An existing `path` is replaced only with `overwrite=True` and only when an earlier `save` wrote it;
+        a non-empty folder or a file `save` did not write is never replaced (ValueError, nothing written)."""
         config = None if self.config is None else dataclasses.asdict(self.config)
-        save_variables(path, self.variables, {"kind": self.kind, "config": config})
+        save_variables(path, self.variables, {"kind": self.kind, "config": config}, overwrite=overwrite)
 
     def __repr__(self) -> str:
         n = sum(x.size for x in jax.tree_util.tree_leaves(self.variables.get("params", {})))
@@ -114,7 +144,9 @@ class StereoModel(_StereoModel):
     images = (("left", 3), ("right", 3))
 
     def disparity(self, left, right, iters: int | None = None, *, init=None) -> jax.Array:
-        """Disparity of the left view, float32 (N, H, W), positive, in pixels.
+        """Disparity of the left view, float32 (N, H, W), in pixels (= -flow): positive where a pixel's match
+        lies to its left in the right view, as for any rectified pair; the raw prediction is not clipped, so it
+        can be negative where matching fails (occlusions, textureless or out-of-range regions, weak weights).
 
         Args:
           left, right: rectified views, (N, H, W, 3) or (H, W, 3), uint8 or float in 0..255, any size.
@@ -143,7 +175,8 @@ class FeatureFusionModel(_StereoModel):
 
     def disparity(self, rgb_left, rgb_right, nir_left, nir_right, iters: int | None = None, *,
                   init=None) -> jax.Array:
-        """Disparity of the left view after the last GRU update: float32 (N, H, W), positive, pixels.
+        """Disparity of the left view after the last GRU update: float32 (N, H, W), pixels (= -flow; not
+        clipped, so negative where matching fails, as in `StereoModel.disparity`).
 
         Args:
           rgb_left, rgb_right: (N, H, W, 3) or (H, W, 3), uint8 or float in 0..255, any size.
