@@ -1,5 +1,8 @@
 """Command line: `python -m acquisition capture ...`, `... recover DIR`, `... verify DIR` and `... render ...`.
 
+Every failure is one line on stderr and exit 2 (a capture that stops on a full disk or a device fault prints
+its summary first); `verify` exits 1 when it finds a problem and lists it.
+
   python -m acquisition capture --simulate --frames 40 --jitter-ms 2 --drop 0.05 --seed 0 --out DIR
   python -m acquisition capture --simulate --lighting night --out DIR    # recorded as the frames' condition
   python -m acquisition capture --simulate --interactive --out DIR     # r / space: record, q: quit
@@ -26,6 +29,7 @@ from acquisition.sync import FrameSynchroniser
 from acquisition.synthetic import ALBEDO_MODES, EXPOSURE_MODES, PRESETS
 from acquisition.verify import verify_sequence
 from rgbnir_jax.cli import run_command
+from rgbnir_jax.cli.folder_lock import FolderLockedError, is_locked
 from rgbnir_jax.contract import CONDITIONS
 
 
@@ -59,9 +63,11 @@ def _parser() -> argparse.ArgumentParser:
     cap.add_argument("--right-serial", help="serial number of the right camera")
     cap.add_argument("--ouster-host", help="hostname or IP of the Ouster LiDAR")
     cap.add_argument("--calibration", help="calibration .npz (StereoCalibration.to_attrs()) for hardware capture")
-    rec = sub.add_parser("recover", help="remove what an interrupted capture left (hidden files, orphan frames)")
+    rec = sub.add_parser("recover", help="remove what an interrupted capture left (its hidden working files and "
+                         "uncommitted frames); never a frame folder whose index was lost")
     rec.add_argument("out")
-    ver = sub.add_parser("verify", help="check that every stored frame is complete and readable")
+    ver = sub.add_parser("verify", help="check that every stored frame is complete, readable and passes its "
+                         "checksums, and list what an interrupted capture left")
     ver.add_argument("out")
     ren = sub.add_parser("render", help="render SceneFlow frames to RGB-NIR in the released layout")
     ren.add_argument("--sceneflow", required=True, help="a SceneFlow scene folder or a folder above several")
@@ -115,16 +121,38 @@ def _drop_reasons(sync, args) -> list[str]:
     return [f"{n} trigger{'s' if n != 1 else ''} {why}" for n, why in causes if n]
 
 
+class CaptureStopped(OSError):
+    """A capture stopped on an error (full disk, device fault); the frames committed before are complete."""
+
+
 def capture(args) -> int:
     if args.frames is not None and args.frames < 0:
         raise ValueError(f"--frames must be >= 0, got {args.frames}")
+    out = pathlib.Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} is a file, not a folder: choose a folder to capture into")
+    holder = is_locked(out)
+    if holder is not None:  # before opening any device; the writer's own lock is what holds
+        raise FolderLockedError(f"{out} is in use by {holder}; wait for it to finish or choose another folder")
     source, calibration, frame_attrs = _source(args)
     if args.condition:
         frame_attrs = {**frame_attrs, "condition": args.condition}
-    writer = SequenceWriter(args.out, calibration, frames_per_file=args.frames_per_file or None,
-                            frame_attrs=frame_attrs)
-    if writer.recovery.removed_temporaries or writer.recovery.removed_orphan_frames:
-        print(f"recovered {args.out}: {writer.recovery}", file=sys.stderr)
+    try:
+        writer = SequenceWriter(out, calibration, frames_per_file=args.frames_per_file or None,
+                                frame_attrs=frame_attrs)
+    except BaseException:
+        source.close()
+        raise
+    with writer:
+        return _capture_into(writer, source, args)
+
+
+def _capture_into(writer: SequenceWriter, source, args) -> int:
+    recovery = writer.recovery
+    if recovery.removed_anything:
+        print(f"recovered {args.out}: removed {len(recovery.removed_temporaries)} working files and "
+              f"{len(recovery.removed_uncommitted_frames)} uncommitted frames of an interrupted capture",
+              file=sys.stderr)
     sync = FrameSynchroniser(tolerance_ns=int(args.tolerance_ms * 1e6), lidar_bound_ns=int(args.lidar_bound_ms * 1e6))
     if args.interactive:
         from acquisition.interactive import KeyControl, print_status, raw_keys
@@ -148,8 +176,10 @@ def capture(args) -> int:
     print(report.status_line(False), file=sys.stderr)
     for line in _drop_reasons(report.sync, args):
         print(f"  {line}", file=sys.stderr)
+    if report.stopped.startswith("error: "):
+        raise CaptureStopped(f"capture stopped: {report.stopped[len('error: '):]}")
     print(f"stopped: {report.stopped}", file=sys.stderr)
-    return 1 if report.stopped.startswith("error") else 0
+    return 0
 
 
 def main(argv=None) -> int:
@@ -165,9 +195,9 @@ def _run(args) -> int:
         raise ValueError(f"{args.out}: no such folder")
     if args.command == "recover":
         report = recover_sequence(args.out)
-        print(f"{args.out}: {report.frames} complete frames; removed {len(report.removed_temporaries)} "
-              f"temporary files and {len(report.removed_orphan_frames)} frame folders without an HDF5 entry")
-        for name in report.removed_temporaries + report.removed_orphan_frames:
+        print(f"{args.out}: {report.frames} committed frames; removed {len(report.removed_temporaries)} working "
+              f"files and {len(report.removed_uncommitted_frames)} uncommitted frames of an interrupted capture")
+        for name in report.removed_temporaries + report.removed_uncommitted_frames:
             print(f"  removed {name}")
         return 0
     if args.command == "render":
@@ -177,13 +207,34 @@ def _run(args) -> int:
         print(f"wrote {stats['frames']} frames to {args.out} ({stats['skipped']} skipped)")
         return 0
     if args.command == "verify":
-        check = verify_sequence(args.out)
-        if not check.frames and not check.broken:
-            raise ValueError(f"{args.out}: no frames (no HDF5 file with frame entries): not a captured sequence")
-        print(f"{len(check.frames)} complete frames, broken {check.broken}, partial {check.partial}, "
-              f"orphans {check.orphans}")
-        return 0 if check.ok else 1
+        return _verify(args.out)
     return capture(args)
+
+
+def _names(names: list[str], most: int = 3) -> str:
+    return ", ".join(names[:most]) + (f" and {len(names) - most} more" if len(names) > most else "")
+
+
+def _verify(out: str) -> int:
+    """Print what `verify_sequence` found, a line per kind of problem; 0 when the folder is clean, else 1."""
+    check = verify_sequence(out)
+    if not (check.frames or check.broken or check.orphans or check.partial or check.leftovers):
+        raise ValueError(f"{out}: no frames (no HDF5 file with frame entries): not a captured sequence")
+    print(f"{out}: {len(check.frames)} complete frames")
+    for name, why in sorted(check.broken.items()):
+        print(f"  broken: {name}: {why}")
+    if check.orphans or check.partial:
+        lost = check.orphans + check.partial
+        print(f"  {len(lost)} frame folders have no HDF5 entry (index lost; not a capture's leftover): "
+              f"{_names(lost)}" + (f" ({len(check.partial)} with incomplete images)" if check.partial else ""))
+    if check.leftovers:
+        holder = is_locked(out)
+        print(f"  {len(check.leftovers)} working files of a capture: {_names(check.leftovers)}; "
+              + (f"{holder} is writing" if holder else f"`python -m acquisition recover {out}` removes them"))
+    if check.unchecked:
+        print(f"  {check.unchecked} datasets carry no checksum (captured before checksums): not checked for "
+              "flipped bytes")
+    return 0 if check.clean else 1
 
 
 if __name__ == "__main__":

@@ -3,13 +3,24 @@
 Layout of a sequence folder: one folder per frame, `<frame_id>/rgb/{left,right}.png` and
 `<frame_id>/nir/{left,right}.png` (8-bit), and HDF5 files `{frame_index // frames_per_file}.hdf5` (or one
 `storage.hdf5`) with a `calibration` group and `frame/<frame_id>` groups.  Readers enumerate frames from the
-HDF5 files, so an HDF5 entry is the frame's commit record.  Each frame is committed in two atomic steps:
-1. its four PNGs are written (and fsynced) into a hidden staging folder, renamed into place as a whole;
-2. the HDF5 file is copied to a hidden temporary, the frame appended, fsynced and `os.replace`d over the file.
-A kill between the two leaves a complete frame folder without an entry, invisible to readers and removed by
-`recover_sequence` (run on every open); a kill during either step leaves only hidden temporaries.  A visible
-HDF5 entry therefore always has its four complete PNGs.  A full disk (ENOSPC) raises DiskFullError after
-removing the partial frame.
+HDF5 files, so an HDF5 entry is the frame's commit record.  Each frame is committed in three steps:
+1. its four PNGs and an empty `.uncommitted` marker are written (and fsynced) into a hidden staging folder,
+   renamed into place as a whole;
+2. the HDF5 file is copied to a hidden temporary, the frame appended, fsynced and `os.replace`d over the file;
+3. the marker is removed.
+A kill during step 1 leaves only a hidden staging folder; between steps 1 and 2 a frame folder that holds the
+marker and has no entry (readers skip it); between 2 and 3 a committed frame whose marker is stale.  A visible
+HDF5 entry therefore always has its four complete PNGs.  `recover_sequence` (run on every open) removes only
+these: staging folders, temporaries, marked folders without an entry, stale markers.  A frame folder without
+an entry and without the marker was never left by the writer: its entry was lost (a deleted or damaged HDF5
+file).  It holds only the PNGs, its LiDAR points, timestamps and exposures lived only in the entry, so it
+cannot be rebuilt; recovery then stops with `IndexLostError` naming it and deletes nothing.
+
+One writer per folder: a `SequenceWriter` holds the folder's lock (`rgbnir_jax.cli.folder_lock`, the file
+`.rgbnir.lock`) until `close()`; a second writer or `recover_sequence` gets `FolderLockedError` naming it.
+Every HDF5 dataset carries HDF5's Fletcher-32 checksum and the files use the 1.8 object format, whose headers
+(attributes included) carry checksums too, so flipped bytes fail the read.  A full disk (ENOSPC) raises
+DiskFullError after removing the partial frame.
 
 Per frame attributes besides the four `<stream>_timestamp_ns` (left camera clock, ns) and `lidar_timestamp_ns`
 (-1 without a scan): `align_error` (spread of the four timestamps, ms), `lidar_align_error` (|scan - frame
@@ -23,6 +34,7 @@ projects the LiDAR points with.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import errno
 import os
@@ -35,14 +47,20 @@ import h5py
 import numpy as np
 
 from acquisition.sync import SyncedFrame
+from acquisition.verify import STAGING_PREFIX, TEMP_MARK, survey_sequence  # noqa: F401 -- the layout's names
+from rgbnir_jax.cli.folder_lock import hold_folder
 from rgbnir_jax.contract import IMAGE_FILES
+from rgbnir_jax.data.released import UNCOMMITTED_MARKER
 
-STAGING_PREFIX = ".staging-"
-TEMP_MARK = ".tmp-"
+HDF5_LIBVER = ("v108", "latest")  # object header v2: checksummed metadata, readable by HDF5 1.8 and later
 
 
 class DiskFullError(OSError):
     """The disk filled up; the frame being written was removed and nothing partial is left."""
+
+
+class IndexLostError(ValueError):
+    """Frame folders have no HDF5 entry and were not left by the writer: their index was lost."""
 
 
 def frame_id_of(frame: SyncedFrame) -> str:
@@ -83,44 +101,51 @@ def _png_bytes(stream: str, image: np.ndarray) -> bytes:
     return encoded.tobytes()
 
 
-def hdf5_frame_ids(root: pathlib.Path) -> dict[str, pathlib.Path]:
-    """Every committed frame id of a sequence folder, with the HDF5 file that holds it."""
-    ids = {}
-    for path in sorted(pathlib.Path(root).glob("*.hdf5")):
-        if path.name.startswith("."):
-            continue
-        with h5py.File(path, "r") as f:
-            for frame_id in f.get("frame", {}):
-                ids[frame_id] = path
-    return ids
-
-
 @dataclasses.dataclass
 class RecoveryReport:
-    """What `recover_sequence` cleaned: hidden temporaries and frame folders that have no HDF5 entry."""
+    """What recovery removed: the capture's hidden working files, frame folders of uncommitted frames (marker,
+    no entry) and stale markers of committed frames; frames: committed frames."""
 
     removed_temporaries: list[str]
-    removed_orphan_frames: list[str]
+    removed_uncommitted_frames: list[str]
+    removed_markers: list[str]
     frames: int
+
+    @property
+    def removed_anything(self) -> bool:
+        return bool(self.removed_temporaries or self.removed_uncommitted_frames or self.removed_markers)
+
+
+def _remove(path: pathlib.Path) -> None:
+    shutil.rmtree(path) if path.is_dir() and not path.is_symlink() else path.unlink(missing_ok=True)
+
+
+def _recover_unlocked(root: pathlib.Path) -> RecoveryReport:
+    survey = survey_sequence(root)
+    problem = survey.index_problem()
+    if problem is not None:
+        raise IndexLostError(f"{problem}; nothing was deleted")
+    for name in survey.working + survey.uncommitted:
+        _remove(root / name)
+    for name in survey.stale_markers:
+        (root / name / UNCOMMITTED_MARKER).unlink(missing_ok=True)
+    report = RecoveryReport(survey.working, survey.uncommitted, survey.stale_markers, len(survey.entries))
+    if report.removed_anything:
+        _fsync_path(root)
+    return report
 
 
 def recover_sequence(root: str | os.PathLike) -> RecoveryReport:
-    """Remove what an interrupted writer left behind, so only committed frames remain (idempotent)."""
+    """Remove what an interrupted writer left behind (see module doc), holding the folder's lock (idempotent).
+
+    Raises ValueError when `root` is not a folder, FolderLockedError while a writer holds it, and
+    IndexLostError (deleting nothing) when frame folders have lost their HDF5 entries.
+    """
     root = pathlib.Path(root)
-    removed, orphans = [], []
-    for entry in root.iterdir():
-        if entry.name.startswith(STAGING_PREFIX) or (entry.name.startswith(".") and TEMP_MARK in entry.name):
-            shutil.rmtree(entry) if entry.is_dir() else entry.unlink()
-            removed.append(entry.name)
-    committed = hdf5_frame_ids(root)
-    for entry in root.iterdir():
-        is_frame_folder = entry.is_dir() and (entry / "rgb").is_dir() and (entry / "nir").is_dir()
-        if is_frame_folder and not entry.name.startswith(".") and entry.name not in committed:
-            shutil.rmtree(entry)
-            orphans.append(entry.name)
-    if removed or orphans:
-        _fsync_path(root)
-    return RecoveryReport(sorted(removed), sorted(orphans), len(committed))
+    if not root.is_dir():
+        raise ValueError(f"{root}: no such folder")
+    with hold_folder(root, "recover"):
+        return _recover_unlocked(root)
 
 
 class SequenceWriter:
@@ -131,7 +156,9 @@ class SequenceWriter:
     frames per HDF5 file (the release uses 100); None for a single `storage.hdf5`.  Every commit copies the
     current HDF5 file, so its cost grows with frames_per_file.  frame_attrs: attributes written on every frame
     (e.g. `{"condition": "night"}`, one of `rgbnir_jax.contract.CONDITIONS`); they may not replace the
-    attributes the writer sets itself.
+    attributes the writer sets itself.  The writer holds the folder's lock from construction until `close()`
+    (or the end of a `with` block); construction raises FolderLockedError while another writer holds it and
+    IndexLostError when recovery finds frames whose index was lost.
     """
 
     def __init__(self, root: str | os.PathLike, calibration: Mapping[str, np.ndarray],
@@ -150,12 +177,35 @@ class SequenceWriter:
         if clash:
             raise ValueError(f"frame_attrs may not set {clash}: the writer sets them")
         self.root = pathlib.Path(root)
-        self.root.mkdir(parents=True, exist_ok=True)
+        if self.root.exists() and not self.root.is_dir():
+            raise ValueError(f"{self.root} is a file, not a folder: choose a folder to capture into")
         self.calibration = {k: np.asarray(v) for k, v in calibration.items()}
         self.frames_per_file = frames_per_file
-        self.recovery = recover_sequence(self.root)
-        self._committed = set(hdf5_frame_ids(self.root))
+        self.closed = False
+        self._lock = contextlib.ExitStack()
+        self._lock.enter_context(hold_folder(self.root, "capture"))
+        try:
+            self.recovery = _recover_unlocked(self.root)
+        except BaseException:
+            self.close()
+            raise
+        self._committed = set(survey_sequence(self.root).entries)
         self.frames_written = 0
+
+    def close(self) -> None:
+        """Release the folder's lock (idempotent); frames written stay committed, no more can be written."""
+        self.closed = True
+        if hasattr(self, "_lock"):
+            self._lock.close()
+
+    def __enter__(self) -> "SequenceWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        self.close()
 
     def _hdf5_path(self, index: int) -> pathlib.Path:
         if self.frames_per_file is None:
@@ -165,6 +215,8 @@ class SequenceWriter:
     def write(self, frame: SyncedFrame) -> str:
         """Commit one frame; returns its frame id.  Raises DiskFullError when the disk is full."""
         frame_id = frame_id_of(frame)
+        if self.closed:
+            raise ValueError(f"the writer of {self.root} is closed")
         if frame_id in self._committed:
             raise ValueError(f"frame {frame_id} is already stored in {self.root}")
         index = len(self._committed)
@@ -184,6 +236,8 @@ class SequenceWriter:
             os.replace(temp, hdf5)
             replaced = True  # committed: from here on the frame folder must stay
             _fsync_path(self.root)
+            (final / UNCOMMITTED_MARKER).unlink()
+            _fsync_path(final)
         except BaseException as error:
             if replaced:
                 self._committed.add(frame_id)
@@ -193,8 +247,10 @@ class SequenceWriter:
                 elif path.exists():
                     path.unlink(missing_ok=True)
             if isinstance(error, OSError) and error.errno == errno.ENOSPC:
-                raise DiskFullError(errno.ENOSPC, f"disk full while writing frame {frame_id} to {self.root}; "
-                                    f"{len(self._committed)} frames are stored and complete") from error
+                full = DiskFullError(f"disk full while writing frame {frame_id} to {self.root}; "
+                                     f"{len(self._committed)} frames are stored and complete")
+                full.errno = errno.ENOSPC
+                raise full from error
             raise
         self._committed.add(frame_id)
         self.frames_written += 1
@@ -206,6 +262,7 @@ class SequenceWriter:
             (stage / sub).mkdir(parents=True, exist_ok=True)
         for stream, rel in IMAGE_FILES.items():
             _write_bytes(stage / rel, _png_bytes(stream, frame.images[stream].image))
+        _write_bytes(stage / UNCOMMITTED_MARKER, b"")
         for sub in ("rgb", "nir"):
             _fsync_path(stage / sub)
         _fsync_path(stage)
@@ -218,7 +275,7 @@ _WRITER_ATTRS = {"lidar_timestamp_ns", "frame_index", "clock_correction_ns", "al
 def _append_frame(path: pathlib.Path, frame_id: str, index: int, frame: SyncedFrame,
                   calibration: Mapping[str, np.ndarray], frame_attrs: Mapping | None = None) -> None:
     """Add `frame/<frame_id>` (and the calibration group in a new file) to the HDF5 file at path."""
-    with h5py.File(path, "a") as f:
+    with h5py.File(path, "a", libver=HDF5_LIBVER) as f:
         if "calibration" not in f:
             group = f.create_group("calibration")
             for key, value in calibration.items():
@@ -226,11 +283,14 @@ def _append_frame(path: pathlib.Path, frame_id: str, index: int, frame: SyncedFr
         g = f.create_group(f"frame/{frame_id}")
         scan = frame.lidar
         points = np.zeros((0, 3), np.float32) if scan is None else np.asarray(scan.points, np.float32)
-        g.create_dataset("lidar/points", data=points)
+        g.create_dataset("lidar/points", data=points, fletcher32=True)
         if scan is not None and scan.imu:
-            g.create_dataset("lidar/imu_timestamp_ns", data=np.array([s.timestamp_ns for s in scan.imu], np.int64))
-            g.create_dataset("lidar/imu_accel", data=np.stack([s.accel for s in scan.imu]).astype(np.float32))
-            g.create_dataset("lidar/imu_gyro", data=np.stack([s.gyro for s in scan.imu]).astype(np.float32))
+            g.create_dataset("lidar/imu_timestamp_ns", data=np.array([s.timestamp_ns for s in scan.imu], np.int64),
+                             fletcher32=True)
+            g.create_dataset("lidar/imu_accel", data=np.stack([s.accel for s in scan.imu]).astype(np.float32),
+                             fletcher32=True)
+            g.create_dataset("lidar/imu_gyro", data=np.stack([s.gyro for s in scan.imu]).astype(np.float32),
+                             fletcher32=True)
         image = g.create_group("image")
         for stream, img in frame.images.items():
             modality, side = stream.split("_")

@@ -1,7 +1,21 @@
-"""Checking a sequence folder the way a reader sees it: every HDF5 frame entry complete, nothing partial visible.
+"""What a sequence folder holds, and checking it the way a reader sees it.
 
-A frame is complete when its HDF5 entry has `lidar/points` (N, 3), the `image` exposure attributes and the five
-timestamp attributes, and its folder has the four PNGs, all decodable and of one size (RGB 3 channels, NIR 1).
+`survey_sequence` sorts every entry of a sequence folder (read only, nothing is opened for writing):
+- HDF5 files `*.hdf5`: the index; each `frame/<id>` entry is a frame's commit record.  A file h5py cannot open
+  is `unreadable`; a numbered file (`0.hdf5`, `1.hdf5`, ...) absent below the highest present one is `missing`;
+- committed frame folders: a visible folder with `rgb/` or `nir/` and an entry;
+- the capture's working files, removable by `recover`: hidden `.staging-<id>/` folders, hidden temporaries
+  `.<name>.tmp-<pid>`, and `uncommitted` frame folders (they still hold the `.uncommitted` marker and have no
+  entry: the frame in flight when a capture was killed; readers skip them);
+- `unindexed` frame folders: visible, no entry, no marker.  The writer never leaves one, so its entry was lost
+  (a deleted or damaged HDF5 file): it holds only the PNGs, while the frame's LiDAR points, timestamps and
+  exposures exist only in the lost entry, so nothing can rebuild it and nothing may delete it;
+- anything else (the lock file `.rgbnir.lock`, `capture_report.json`, a user's files) is not the capture's data.
+
+`verify_sequence` adds the reader's view: a frame is complete when its entry has `lidar/points` (N, 3), the
+`image` exposure attributes and the five timestamp attributes, every dataset of the entry reads back (the
+capture writes them with HDF5's Fletcher-32 checksum, so flipped bytes fail the read) and its folder has the
+four PNGs, all decodable and of one size (RGB 3 channels, NIR 1).
 """
 
 from __future__ import annotations
@@ -9,35 +23,119 @@ from __future__ import annotations
 import dataclasses
 import os
 import pathlib
+import re
 
 import cv2
 import h5py
 import numpy as np
 
 from rgbnir_jax.contract import IMAGE_FILES
+from rgbnir_jax.data.released import UNCOMMITTED_MARKER
 
+STAGING_PREFIX = ".staging-"
+TEMP_MARK = ".tmp-"
 TIMESTAMP_ATTRS = ("rgb_left_timestamp_ns", "rgb_right_timestamp_ns", "nir_left_timestamp_ns",
                    "nir_right_timestamp_ns", "lidar_timestamp_ns")
 EXPOSURE_ATTRS = ("rgb_exposure_left", "rgb_exposure_right", "nir_exposure_left", "nir_exposure_right")
 PNG_FILES = tuple(IMAGE_FILES.values())
+_NUMBERED = re.compile(r"^(\d+)\.hdf5$")
+
+
+def is_working_file(name: str) -> bool:
+    """Whether a folder entry's name is one of the capture's hidden working files (staging folder, temporary)."""
+    return name.startswith(STAGING_PREFIX) or (name.startswith(".") and TEMP_MARK in name)
+
+
+def _is_frame_folder(path: pathlib.Path) -> bool:
+    return not path.name.startswith(".") and path.is_dir() and ((path / "rgb").is_dir() or (path / "nir").is_dir())
+
+
+@dataclasses.dataclass
+class SequenceSurvey:
+    """Entries of a sequence folder by kind (see module doc); names are folder entries, sorted."""
+
+    root: pathlib.Path
+    entries: dict[str, pathlib.Path]  # committed frame id -> the HDF5 file holding its entry
+    unreadable: dict[str, str]  # HDF5 file name -> why h5py could not read it
+    missing_files: list[str]
+    working: list[str]  # staging folders and temporaries
+    uncommitted: list[str]  # frame folders with the marker and no entry
+    stale_markers: list[str]  # committed frame folders still holding the marker
+    unindexed: list[str]
+    folders: list[str]  # every visible frame folder
+
+    def index_problem(self) -> str | None:
+        """One line saying which frame folders have lost their index and why, or None when none has."""
+        if not self.unindexed and not self.unreadable:
+            return None
+        why = [f"{name} cannot be read ({error})" for name, error in sorted(self.unreadable.items())]
+        why += [f"{name} is missing" for name in self.missing_files]
+        if not self.entries and not self.unreadable and not self.missing_files:
+            why.append("there is no HDF5 file")
+        n = len(self.unindexed)
+        span = f" ({self.unindexed[0]}{' .. ' + self.unindexed[-1] if n > 1 else ''})" if n else ""
+        return (f"{self.root}: {n} frame folder{'s' if n != 1 else ''}{span} have no HDF5 entry"
+                f"{'; ' if why else ''}{'; '.join(why)}; a frame's LiDAR points, timestamps and exposures are "
+                f"kept only in its HDF5 entry, so these frames cannot be rebuilt: restore the HDF5 "
+                f"file{'s' if len(why) != 1 else ''} or move the folders away")
+
+
+def survey_sequence(root: str | os.PathLike) -> SequenceSurvey:
+    """Sort the entries of sequence folder `root` (see module doc); reads the HDF5 files, changes nothing."""
+    root = pathlib.Path(root)
+    entries, unreadable, numbers = {}, {}, []
+    for path in sorted(root.glob("*.hdf5")):
+        if path.name.startswith("."):
+            continue
+        match = _NUMBERED.match(path.name)
+        numbers += [int(match.group(1))] if match else []
+        try:
+            with h5py.File(path, "r") as f:
+                for frame_id in f.get("frame", {}):
+                    entries[frame_id] = path
+        except (OSError, KeyError) as error:
+            unreadable[path.name] = " ".join(str(error).split())
+    missing = [f"{i}.hdf5" for i in range(max(numbers) + 1) if i not in numbers] if numbers else []
+    working, uncommitted, stale, unindexed, folders = [], [], [], [], []
+    for entry in sorted(root.iterdir()):
+        if is_working_file(entry.name):
+            working.append(entry.name)
+        elif _is_frame_folder(entry):
+            folders.append(entry.name)
+            marked = (entry / UNCOMMITTED_MARKER).exists()
+            if entry.name in entries:
+                stale += [entry.name] if marked else []
+            else:
+                (uncommitted if marked else unindexed).append(entry.name)
+    return SequenceSurvey(root, entries, unreadable, missing, working, uncommitted, stale, unindexed, folders)
 
 
 @dataclasses.dataclass
 class SequenceCheck:
-    """frames: complete committed frame ids (sorted); broken: entries whose data or images are incomplete;
-    orphans: complete frame folders without an entry (left by a kill, invisible to readers);
-    partial: visible folders with missing or unreadable images; spreads_ns: per frame, max - min of the four
-    image timestamps."""
+    """frames: complete committed frame ids (sorted); broken: entries (or HDF5 files) whose data or images are
+    incomplete or fail their checksum, with why; orphans: complete frame folders without an entry (index lost);
+    partial: such folders with missing or unreadable images; leftovers: the capture's working files and
+    uncommitted frame folders (a killed capture; readers skip them, `recover` removes them); unchecked:
+    datasets stored without a checksum (captures made before checksums); spreads_ns: per frame, max - min of
+    the four image timestamps."""
 
     frames: list[str]
-    broken: list[str]
+    broken: dict[str, str]
     orphans: list[str]
     partial: list[str]
+    leftovers: list[str]
+    unchecked: int
     spreads_ns: dict[str, int]
 
     @property
     def ok(self) -> bool:
-        return not self.broken and not self.partial
+        """Every entry complete and every frame folder indexed (leftovers of a killed capture aside)."""
+        return not self.broken and not self.partial and not self.orphans
+
+    @property
+    def clean(self) -> bool:
+        """ok, and nothing of an interrupted capture is left."""
+        return self.ok and not self.leftovers
 
 
 def _images_complete(folder: pathlib.Path) -> bool:
@@ -53,34 +151,53 @@ def _images_complete(folder: pathlib.Path) -> bool:
     return len(set(shapes)) == 1
 
 
-def _entry_complete(group: h5py.Group) -> bool:
-    points = group.get("lidar/points")
-    image = group.get("image")
-    return (points is not None and points.ndim == 2 and points.shape[1] == 3 and image is not None
-            and all(a in image.attrs for a in EXPOSURE_ATTRS) and all(a in group.attrs for a in TIMESTAMP_ATTRS))
+def _entry_problem(group: h5py.Group, counts: dict) -> str | None:
+    """Why an entry is incomplete or damaged (every dataset is read in full), or None."""
+    datasets = []
+    group.visititems(lambda name, obj: datasets.append(name) if isinstance(obj, h5py.Dataset) else None)
+    for name in datasets:
+        dataset = group[name]
+        counts["unchecked"] += not dataset.fletcher32
+        try:
+            dataset[()]
+        except OSError:
+            return f"{name} fails its Fletcher-32 checksum (flipped bytes)" if dataset.fletcher32 else \
+                f"{name} cannot be read"
+    points, image = group.get("lidar/points"), group.get("image")
+    if points is None or points.ndim != 2 or points.shape[1] != 3:
+        return "no lidar/points of shape (N, 3)"
+    if image is None or not all(a in image.attrs for a in EXPOSURE_ATTRS):
+        return "exposure attributes missing"
+    if not all(a in group.attrs for a in TIMESTAMP_ATTRS):
+        return "timestamp attributes missing"
+    return None
 
 
 def verify_sequence(root: str | os.PathLike) -> SequenceCheck:
-    root = pathlib.Path(root)
-    frames, broken, spreads = [], [], {}
-    for path in sorted(root.glob("*.hdf5")):
-        if path.name.startswith("."):
-            continue
+    """Check every entry and frame folder of sequence folder `root` (see module doc)."""
+    survey = survey_sequence(root)
+    frames, broken, spreads, counts = [], dict(survey.unreadable), {}, {"unchecked": 0}
+    for path in sorted({p for p in survey.entries.values()}):
         try:
             with h5py.File(path, "r") as f:
                 calibration_ok = "calibration" in f and "mtx_left" in f["calibration"].attrs
-                for frame_id, group in f.get("frame", {}).items():
-                    if calibration_ok and _entry_complete(group) and _images_complete(root / frame_id):
-                        frames.append(frame_id)
-                        stamps = [int(group.attrs[a]) for a in TIMESTAMP_ATTRS[:4]]
-                        spreads[frame_id] = int(np.ptp(stamps))
-                    else:
-                        broken.append(frame_id)
-        except OSError:
-            broken.append(path.name)
-    committed = set(frames) | set(broken)
-    orphans, partial = [], []
-    for entry in sorted(root.iterdir()):
-        if entry.is_dir() and not entry.name.startswith(".") and entry.name not in committed:
-            (orphans if _images_complete(entry) else partial).append(entry.name)
-    return SequenceCheck(sorted(frames), sorted(broken), orphans, partial, spreads)
+                for frame_id in f["frame"]:
+                    try:
+                        group = f["frame"][frame_id]
+                        problem = (None if calibration_ok else f"{path.name} has no calibration") or \
+                            _entry_problem(group, counts)
+                    except (OSError, KeyError) as error:
+                        problem = f"entry cannot be read ({' '.join(str(error).split())})"
+                    if problem is None and not _images_complete(survey.root / frame_id):
+                        problem = "images missing, unreadable or of different sizes"
+                    if problem is not None:
+                        broken[frame_id] = f"{path.name}: {problem}"
+                        continue
+                    frames.append(frame_id)
+                    spreads[frame_id] = int(np.ptp([int(group.attrs[a]) for a in TIMESTAMP_ATTRS[:4]]))
+        except (OSError, KeyError) as error:
+            broken[path.name] = " ".join(str(error).split())
+    orphans = [name for name in survey.unindexed if _images_complete(survey.root / name)]
+    partial = [name for name in survey.unindexed if name not in orphans]
+    leftovers = survey.working + survey.uncommitted + [f"{n}/{UNCOMMITTED_MARKER}" for n in survey.stale_markers]
+    return SequenceCheck(sorted(frames), broken, orphans, partial, leftovers, counts["unchecked"], spreads)

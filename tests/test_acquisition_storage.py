@@ -16,6 +16,8 @@ from acquisition.storage import DiskFullError, SequenceWriter, recover_sequence
 from acquisition.streams import STREAM_NAMES, ImageFrame, ImuSample, LidarScan
 from acquisition.sync import FrameSynchroniser, SyncedFrame
 from acquisition.verify import verify_sequence
+from rgbnir_jax.cli.folder_lock import LOCK_NAME
+from rgbnir_jax.data.released import UNCOMMITTED_MARKER
 
 CALIBRATION = {"mtx_left": np.array([[100.0, 0, 15.5], [0, 100.0, 11.5], [0, 0, 1]]),
                "mtx_right": np.array([[101.0, 0, 15.5], [0, 101.0, 11.5], [0, 0, 1]]),
@@ -40,7 +42,8 @@ def test_layout_reads_back_with_plain_h5py_and_cv2(tmp_path):
     writer = SequenceWriter(tmp_path, CALIBRATION, frames_per_file=3)
     ids = [writer.write(f) for f in frames]
     assert sorted(p.name for p in tmp_path.glob("*.hdf5")) == ["0.hdf5", "1.hdf5", "2.hdf5"]
-    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == [LOCK_NAME]  # no marker, no temp
+    assert not [p for p in tmp_path.glob("*/.*")]
     for k, (frame_id, frame) in enumerate(zip(ids, frames)):
         with h5py.File(tmp_path / f"{k // 3}.hdf5", "r") as f:
             np.testing.assert_array_equal(f["calibration"].attrs["mtx_right"], CALIBRATION["mtx_right"])
@@ -60,7 +63,7 @@ def test_layout_reads_back_with_plain_h5py_and_cv2(tmp_path):
         nir = cv2.imread(str(tmp_path / frame_id / "nir" / "left.png"), cv2.IMREAD_UNCHANGED)
         np.testing.assert_array_equal(nir, frame.images["nir_left"].image)
     check = verify_sequence(tmp_path)
-    assert check.ok and check.frames == sorted(ids)
+    assert check.clean and check.frames == sorted(ids) and check.unchecked == 0
 
 
 def test_single_storage_file_and_resume(tmp_path):
@@ -90,8 +93,8 @@ def test_full_disk_stops_cleanly_and_leaves_only_complete_frames(tmp_path, monke
         writer.write(synced(1, rng))
     monkeypatch.undo()
     check = verify_sequence(tmp_path)
-    assert check.ok and len(check.frames) == 1 and not check.orphans
-    assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".")]
+    assert check.clean and len(check.frames) == 1
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == [LOCK_NAME]
 
 
 def test_capture_loop_reports_full_disk(tmp_path, monkeypatch):
@@ -102,7 +105,7 @@ def test_capture_loop_reports_full_disk(tmp_path, monkeypatch):
 
     def fills_up(path, data):
         calls["n"] += 1
-        if calls["n"] > 8:  # two frames fit
+        if calls["n"] > 10:  # two frames fit (four PNGs and the marker each)
             raise OSError(errno.ENOSPC, "No space left on device")
         real(path, data)
 
@@ -123,18 +126,25 @@ def test_capture_loop_reports_full_disk(tmp_path, monkeypatch):
     assert len(verify_sequence(tmp_path).frames) == 2
 
 
-def test_recover_removes_hidden_leftovers_and_orphan_frames(tmp_path):
+def test_recover_removes_only_what_the_writer_staged(tmp_path):
     rng = np.random.default_rng(4)
-    writer = SequenceWriter(tmp_path, CALIBRATION)
-    kept = writer.write(synced(0, rng))
+    with SequenceWriter(tmp_path, CALIBRATION) as writer:
+        kept = writer.write(synced(0, rng))
+        stale = writer.write(synced(2, rng))
     orphan = synced(1, rng)
     SequenceWriter._write_images(tmp_path / storage.frame_id_of(orphan), orphan)  # a kill after step 1
+    (tmp_path / stale / UNCOMMITTED_MARKER).write_bytes(b"")  # a kill after step 2
     (tmp_path / ".staging-123" / "rgb").mkdir(parents=True)
     (tmp_path / f".0.hdf5{storage.TEMP_MARK}999").write_bytes(b"half")
-    assert verify_sequence(tmp_path).orphans == [storage.frame_id_of(orphan)]
+    check = verify_sequence(tmp_path)
+    assert check.ok and not check.clean and not check.orphans
+    assert check.leftovers == [".0.hdf5.tmp-999", ".staging-123", storage.frame_id_of(orphan),
+                               f"{stale}/{UNCOMMITTED_MARKER}"]
     report = recover_sequence(tmp_path)
-    assert report.removed_orphan_frames == [storage.frame_id_of(orphan)] and len(report.removed_temporaries) == 2
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["0.hdf5", kept]
+    assert report.removed_uncommitted_frames == [storage.frame_id_of(orphan)]
+    assert len(report.removed_temporaries) == 2 and report.removed_markers == [stale] and report.frames == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == [LOCK_NAME, "0.hdf5", kept, stale]
+    assert verify_sequence(tmp_path).clean
     assert SequenceWriter(tmp_path, CALIBRATION).write(orphan) == storage.frame_id_of(orphan)
 
 
@@ -147,4 +157,4 @@ def test_bad_inputs_name_the_argument(tmp_path):
     bad = dict(frame.images, nir_left=ImageFrame("nir_left", 0, np.zeros((4, 4), np.float32), 1.0, 0.0))
     with pytest.raises(ValueError, match="nir_left"):
         SequenceWriter(tmp_path, CALIBRATION).write(SyncedFrame(bad, frame.timestamps_ns, 0, frame.lidar))
-    assert not list(tmp_path.iterdir())  # nothing left behind by the refused frame
+    assert [p.name for p in tmp_path.iterdir()] == [LOCK_NAME]  # nothing left behind by the refused frame

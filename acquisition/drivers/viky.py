@@ -101,12 +101,19 @@ def main(argv=None) -> int:
 def _capture(args) -> int:
     height, width = args.size
     source, _ = open_viky_rig(*args.serials, settings=viky_settings(height, width, args.fps), triggers=args.frames)
-    writer = SequenceWriter(args.out, nominal_calibration(height, width), frames_per_file=100)
-    report = run_capture(source, host_clock_synchroniser(args.fps), writer)
+    try:
+        writer = SequenceWriter(args.out, nominal_calibration(height, width), frames_per_file=100)
+    except BaseException:
+        source.close()
+        raise
+    with writer:
+        report = run_capture(source, host_clock_synchroniser(args.fps), writer)
     (pathlib.Path(args.out) / "capture_report.json").write_text(json.dumps(report.as_dict(), indent=2))
     print(report.status_line(False), file=sys.stderr)
+    if report.stopped.startswith("error: "):
+        raise OSError(f"capture stopped: {report.stopped[len('error: '):]}")
     print(f"stopped: {report.stopped}", file=sys.stderr)
-    return 1 if report.stopped.startswith("error") else 0
+    return 0
 
 
 if __name__ == "__main__":

@@ -15,6 +15,11 @@ follow `open_dataset`'s contract:
   filter (`lidar.refine_disparity_points`, alpha, beta); (0, 3) when the frame has no points.  The LiDAR to
   camera matrix: the `lidar_to_camera` argument, else the file's `calibration/lidar_to_left` (this project's
   captures), else the release's (`lidar.DEFAULT_LIDAR_TO_LEFT_MM`).
+
+A capture's working folders are not frames: hidden entries (`.staging-<id>/`, temporaries) and a frame folder
+that still holds `UNCOMMITTED_MARKER` without an HDF5 entry (the frame in flight when a capture was killed) are
+skipped.  A dataset that fails to read (the capture writes HDF5's Fletcher-32 checksum, so flipped bytes do)
+is a `DataError` naming the file, the frame and the dataset.
 """
 
 from __future__ import annotations
@@ -38,6 +43,9 @@ __all__ = ["ReleasedDataset", "find_sequences", "SUPERVISION"]
 log = logging.getLogger(__name__)
 
 SUPERVISION = ("lidar", "pseudo")
+# A capture writes this empty file into a frame folder before the folder becomes visible and removes it once
+# the frame's HDF5 entry is committed (`acquisition.storage`).
+UNCOMMITTED_MARKER = ".uncommitted"
 
 
 def find_sequences(root) -> list[pathlib.Path]:
@@ -54,8 +62,17 @@ def _text(value) -> str:
     return str(value)
 
 
+def _dataset(group, key: str, h5_path, fid: str, dtype=None) -> np.ndarray:
+    """Dataset `key` of a frame's group as an array; a failed read (checksum) is a DataError naming it."""
+    try:
+        return np.asarray(group[key], dtype)
+    except OSError as e:
+        raise DataError(f"{h5_path}: frame {fid}: {key} cannot be read ({' '.join(str(e).split())}): its "
+                        "checksum fails or the file is damaged") from e
+
+
 def _is_frame_dir(path: pathlib.Path) -> bool:
-    return path.is_dir() and ((path / "rgb").is_dir() or (path / "nir").is_dir())
+    return not path.name.startswith(".") and path.is_dir() and ((path / "rgb").is_dir() or (path / "nir").is_dir())
 
 
 class ReleasedDataset:
@@ -125,7 +142,11 @@ class ReleasedDataset:
                     if "calibration" not in f:
                         raise DataError(f"{h5_path}: no 'calibration' group")
                     for fid in f["frame"]:
-                        attrs = f["frame"][fid].attrs
+                        try:
+                            attrs = f["frame"][fid].attrs
+                        except (KeyError, OSError) as e:
+                            raise DataError(f"{h5_path}: frame {fid} cannot be read ({e}): the file is "
+                                            "damaged") from e
                         if fid in entries:
                             raise DataError(f"{h5_path}: frame {fid} also in {entries[fid]}")
                         if conditions is not None and _text(attrs.get("condition", "")) not in conditions:
@@ -141,6 +162,7 @@ class ReleasedDataset:
             except (OSError, DataError) as e:
                 self.policy.handle(e if isinstance(e, DataError) else DataError(f"{h5_path}: {e}"))
         folders = {p.name for p in seq.iterdir() if _is_frame_dir(p)}
+        folders -= {name for name in folders - set(entries) if (seq / name / UNCOMMITTED_MARKER).exists()}
         for fid in sorted(folders - set(entries) - excluded):
             message = f"{seq / fid}: frame folder has no entry in the HDF5 files of {seq}"
             if not ignore_missing:
@@ -219,20 +241,25 @@ class ReleasedDataset:
             name = f"frame/{fid}"
             if name not in f:
                 raise DataError(f"{h5_path}: no group {name}")
-            group = f[name]
-            calib = {k: np.asarray(v) for k, v in f["calibration"].attrs.items()}
-            for key in ("mtx_left", "mtx_right", "T"):
-                if key not in calib:
-                    raise DataError(f"{h5_path}: calibration has no {key!r}")
-            points = np.asarray(group["lidar/points"]) if "lidar/points" in group else np.zeros((0, 3))
-            read = lambda key: np.asarray(group[key], np.float32) if key in group else None  # noqa: E731
-            gt = read("disparity/gt")
-            pseudo = self.supervision == "pseudo" and "disparity/bpnet" in group
-            bpnet, occ = (read("disparity/bpnet"), read("disparity/bpnet_occ_map")) if pseudo else (None, None)
-            exposure = {k: float(np.asarray(v)) for k, v in group["image"].attrs.items()} \
-                if "image" in group else {}
-            attrs = {k: (np.asarray(v) if not isinstance(v, (str, bytes)) else _text(v))
-                     for k, v in group.attrs.items()}
+            try:  # a damaged file fails here: Fletcher-32 (data) and metadata checksums, truncation
+                group = f[name]
+                calib = {k: np.asarray(v) for k, v in f["calibration"].attrs.items()}
+                for key in ("mtx_left", "mtx_right", "T"):
+                    if key not in calib:
+                        raise DataError(f"{h5_path}: calibration has no {key!r}")
+                points = _dataset(group, "lidar/points", h5_path, fid) if "lidar/points" in group \
+                    else np.zeros((0, 3))
+                read = lambda key: _dataset(group, key, h5_path, fid, np.float32) if key in group else None  # noqa: E731
+                gt = read("disparity/gt")
+                pseudo = self.supervision == "pseudo" and "disparity/bpnet" in group
+                bpnet, occ = (read("disparity/bpnet"), read("disparity/bpnet_occ_map")) if pseudo else (None, None)
+                exposure = {k: float(np.asarray(v)) for k, v in group["image"].attrs.items()} \
+                    if "image" in group else {}
+                attrs = {k: (np.asarray(v) if not isinstance(v, (str, bytes)) else _text(v))
+                         for k, v in group.attrs.items()}
+            except (KeyError, OSError) as e:
+                raise DataError(f"{h5_path}: frame {fid} cannot be read ({' '.join(str(e).split())}): the file "
+                                "is damaged") from e
         matrix, matrix_source = self._lidar_matrix(h5_path, calib)
         K_left, K_right = calib["mtx_left"].astype(np.float64), calib["mtx_right"].astype(np.float64)
         projection = calib
