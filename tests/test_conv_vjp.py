@@ -9,6 +9,7 @@ import pytest
 from jax.test_util import check_grads
 
 from rgbnir_jax.models import conv_vjp
+from tolerance import BFLOAT16_REL, assert_close
 
 DN = ("NHWC", "HWIO", "NHWC")
 
@@ -61,7 +62,7 @@ def test_gradients_match_autodiff(shape, k, cout, stride, padding):
     ref = jax.jit(jax.grad(loss(_plain), argnums=(0, 1)))(x, w)
     for a, b in zip(ours, ref):
         assert a.shape == b.shape and a.dtype == b.dtype
-        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-5)
+        assert_close(a, b)
 
 
 @pytest.mark.parametrize("shape,k,cout,stride,padding", [CASES[i] for i in (0, 2, 3, 6, 8, 10, 12, 14)])
@@ -85,8 +86,8 @@ def test_gradients_inside_scan_and_only_needed_ones():
         return jax.jit(jax.value_and_grad(loss))(x)
 
     (l1, g1), (l2, g2) = run(conv_vjp.conv2d), run(_plain)
-    np.testing.assert_allclose(float(l1), float(l2), rtol=1e-6)
-    np.testing.assert_allclose(np.asarray(g1), np.asarray(g2), rtol=1e-5, atol=1e-5)
+    assert_close(l1, l2)
+    assert_close(g1, g2)
 
 
 def test_input_gradient_is_a_forward_convolution_in_a_loop():
@@ -110,8 +111,8 @@ def test_bfloat16_gradients_dtype(cin):
     assert gx.dtype == jnp.bfloat16 and gw.dtype == jnp.bfloat16
     rx, rw = jax.grad(lambda x, w: jnp.sum(_plain(x.astype(jnp.float32), w.astype(jnp.float32), 1, 1)),
                       argnums=(0, 1))(x, w)
-    np.testing.assert_allclose(np.asarray(gx, np.float32), np.asarray(rx), rtol=2e-2, atol=5e-2)
-    np.testing.assert_allclose(np.asarray(gw, np.float32), np.asarray(rw), rtol=2e-2, atol=5e-2)
+    assert_close(gx, rx, rel=BFLOAT16_REL)
+    assert_close(gw, rw, rel=BFLOAT16_REL)
 
 
 def test_bfloat16_weight_gradient_products_are_canonical():
@@ -139,7 +140,7 @@ def test_one_sided_gradients(shape, k, cout, stride, padding, wrt):
             return jax.jit(jax.grad(lambda x: jnp.sum(jnp.sin(f(x, w, stride, padding)) * g)))(x)
         return jax.jit(jax.grad(lambda w: jnp.sum(jnp.sin(f(x, w, stride, padding)) * g)))(w)
 
-    np.testing.assert_allclose(np.asarray(grad(conv_vjp.conv2d)), np.asarray(grad(_plain)), rtol=1e-5, atol=1e-5)
+    assert_close(grad(conv_vjp.conv2d), grad(_plain))
 
 
 def test_frozen_kernel_keeps_no_input_residual():
@@ -155,7 +156,7 @@ def test_frozen_kernel_keeps_no_input_residual():
     stacked = [r for r in jax.tree_util.tree_leaves(vjp) if getattr(r, "shape", ())[:1] == (4,)]
     assert not stacked, [r.shape for r in stacked]
     ref = jax.grad(lambda x: loss(x, _plain))(x)
-    np.testing.assert_allclose(np.asarray(vjp(jnp.ones_like(value))[0]), np.asarray(ref), rtol=1e-5, atol=1e-5)
+    assert_close(vjp(jnp.ones_like(value))[0], ref)
 
     # and the kernel differentiated too: then every iteration's input is kept (for the weight gradient)
     _, vjp_w = jax.vjp(lambda x, w: jnp.sum(jax.lax.scan(lambda h, _: (conv_vjp.conv2d(h, w, 1, 1) * 0.5, None), x,

@@ -9,6 +9,7 @@ from rgbnir_jax.checkpoint import CheckpointMismatchError
 from rgbnir_jax import FeatureFusionConfig
 from rgbnir_jax import load_feature_fusion_model
 from rgbnir_jax.inference import from_raft_stereo, guess_feature_fusion_config
+from tolerance import DISPARITY_PX, assert_close, assert_disparity_close
 
 
 @pytest.fixture(scope="module")
@@ -42,9 +43,9 @@ def test_every_gru_update_matches_the_release(model, fixture, inputs):
     expect = -fixture["flow_predictions"][:, :, 0]  # disparity = -flow
     assert preds.shape == expect.shape == (8, 1, 128, 160)
     errors = np.abs(preds - expect).reshape(8, -1).max(axis=1)
-    assert errors.max() <= 1e-3, errors
+    assert errors.max() <= DISPARITY_PX, errors
     last = np.asarray(model.disparity(*inputs, iters=meta_iters))
-    np.testing.assert_allclose(last, -fixture["flow_up_test_mode"][:, 0], atol=1e-3)
+    assert_disparity_close(last, -fixture["flow_up_test_mode"][:, 0])
 
 
 def test_released_key_set_loads_exactly(state):
@@ -64,7 +65,7 @@ def test_schedules_run_their_volumes_in_order(state, fixture, inputs):
     mixed = FeatureFusionConfig.from_reference_args({"alter_option": "Mixed", "fusion": "bAFF"})
     preds = np.asarray(load_feature_fusion_model(state, mixed).predictions(*inputs, iters=1))
     assert preds.shape == (3, 1, 128, 160)
-    assert np.abs(preds[:2] - expect[:2]).max() <= 1e-3
+    assert_disparity_close(preds[:2], expect[:2])
     assert np.abs(preds[2] - preds[1]).max() > 1e-4  # the RGB update moved the match again
 
 
@@ -79,7 +80,7 @@ def test_per_sample_mode_is_batch_independent_at_any_size(state, inputs):
     ab = np.asarray(per_sample.disparity(*batch_ab, iters=2))
     cb = np.asarray(per_sample.disparity(*batch_cb, iters=2))
     assert ab.shape == (2, 60, 70)
-    np.testing.assert_allclose(ab[1], cb[1], atol=1e-4)
+    assert_close(ab[1], cb[1], floor=1e-4)
     assert np.abs(ab[0] - cb[0]).max() > 1e-2
 
 
@@ -188,4 +189,4 @@ def test_recomputed_fusion_has_the_same_gradients_and_statistics():
     assert len(ours) == len(theirs) > 10
     scale = max(float(np.abs(np.asarray(b)).max()) for b in theirs)
     for a, b in zip(ours, theirs):  # up to float32 rounding (biases before a batch norm: zero plus rounding)
-        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6 * scale)
+        assert_close(a, b, floor=1e-6 * scale)

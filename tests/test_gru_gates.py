@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from rgbnir_jax.models.update import gru_blend, gru_gates
+from tolerance import BFLOAT16_REL, assert_close
 
 C = 5
 
@@ -41,13 +42,13 @@ def test_gates_gradients_match_autodiff(keep):
     w = _arrays((2, 4, 6, C), (2, 4, 6, C), seed=1)
     values = gru_gates(zr, cz, cr, h, keep)
     for a, b in zip(values, _plain_gates(zr, cz, cr, h)):
-        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-6, atol=1e-6)
+        assert_close(a, b)
     ours = jax.grad(_loss(lambda *a: gru_gates(*a, keep), w), argnums=(0, 1, 2, 3))(zr, cz, cr, h)
     ref = jax.grad(_loss(_plain_gates, w), argnums=(0, 1, 2, 3))(zr, cz, cr, h)
-    tol = 1e-6 if keep == jnp.float32 else 2e-2  # bfloat16-kept activations: bfloat16-sized errors
+    rel = 1e-5 if keep == jnp.float32 else BFLOAT16_REL  # bfloat16-kept activations: bfloat16-sized errors
     for a, b in zip(ours, ref):
         assert a.shape == b.shape and a.dtype == b.dtype
-        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=tol, atol=tol)
+        assert_close(a, b, rel=rel)
 
 
 @pytest.mark.parametrize("keep", [jnp.float32, jnp.bfloat16])
@@ -55,13 +56,12 @@ def test_blend_gradients_match_autodiff(keep):
     q_pre, cq, h = _arrays((1, 3, 7, C), (1, 3, 7, C), (1, 3, 7, C), seed=2)
     z = jax.nn.sigmoid(_arrays((1, 3, 7, C), seed=3)[0])
     w = _arrays((1, 3, 7, C), seed=4)
-    np.testing.assert_allclose(np.asarray(gru_blend(q_pre, cq, h, z, keep)),
-                               np.asarray(_plain_blend(q_pre, cq, h, z)), rtol=1e-6, atol=1e-6)
+    assert_close(gru_blend(q_pre, cq, h, z, keep), _plain_blend(q_pre, cq, h, z))
     ours = jax.grad(_loss(lambda *a: gru_blend(*a, keep), w), argnums=(0, 1, 2, 3))(q_pre, cq, h, z)
     ref = jax.grad(_loss(_plain_blend, w), argnums=(0, 1, 2, 3))(q_pre, cq, h, z)
-    tol = 1e-6 if keep == jnp.float32 else 2e-2
+    rel = 1e-5 if keep == jnp.float32 else BFLOAT16_REL
     for a, b in zip(ours, ref):
-        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=tol, atol=tol)
+        assert_close(a, b, rel=rel)
 
 
 def test_bfloat16_inputs_get_bfloat16_cotangents_and_integer_residuals():

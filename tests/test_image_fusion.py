@@ -9,6 +9,7 @@ from conftest import fixture_state_dict, load_fixture, nchw_to_nhwc
 from rgbnir_jax.checkpoint import CheckpointMismatchError
 from rgbnir_jax import load_image_fusion_model
 from rgbnir_jax.models.hsvnet import HSVNet, resize_half_pixel
+from tolerance import assert_close
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +36,7 @@ def test_parity_with_the_release(model, fixture, inputs):
     fused = np.asarray(model.fuse(*inputs))
     expect = nchw_to_nhwc(fixture["fused"])
     assert fused.shape == expect.shape and fused.dtype == np.float32
-    assert np.abs(fused - expect).max() <= 1e-2
+    assert_close(fused, expect, rel=4e-5)  # 0..255 through HSV: the hue divides by max - min (1e-2 at 255)
 
 
 def test_released_key_set_loads_exactly(state):
@@ -67,7 +68,7 @@ def test_batch_coupling_and_the_per_sample_mode(state, model, inputs):
     per_sample = load_image_fusion_model(state, fusion_stats="sample")
     both = np.asarray(per_sample.fuse(rgb, nir))
     alone = np.asarray(per_sample.fuse(rgb[1:], nir[1:]))
-    np.testing.assert_allclose(both[1:], alone, atol=1e-3)
+    assert_close(both[1:], alone)
     released_pair = np.asarray(model.fuse(rgb, nir))
     assert np.abs(released_pair[1:] - alone).max() > 1e-2  # the release's output depends on the batch
 
@@ -86,7 +87,7 @@ def test_normalised_guided_filter_differs_only_at_the_borders(state, model, inpu
     released = np.asarray(model.fuse(*inputs))
     normalised = np.asarray(load_image_fusion_model(state, border="normalized").fuse(*inputs))
     inner = (slice(None), slice(11, -11), slice(11, -11))
-    np.testing.assert_allclose(normalised[inner], released[inner], atol=1e-3)
+    assert_close(normalised[inner], released[inner])
     assert np.abs(normalised - released).max() > 1.0
 
 

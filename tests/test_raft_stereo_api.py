@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import rgbnir_jax
+from tolerance import assert_close
 from rgbnir_jax.checkpoint import CheckpointMismatchError, read_state_dict
 from rgbnir_jax.checkpoint.convert import variables_to_state_dict
 from rgbnir_jax.models.padding import pad_amounts
@@ -55,7 +56,7 @@ def test_batch_items_are_independent(model):
     left, right = images(n=2, seed=3)
     both = np.asarray(model.disparity(left, right, iters=2))
     one = np.asarray(model.disparity(left[1:], right[1:], iters=2))[0]
-    np.testing.assert_allclose(both[1], one, atol=1e-4)
+    assert_close(both[1], one, floor=1e-4)
 
 
 def test_repeated_shape_does_not_recompile(model):

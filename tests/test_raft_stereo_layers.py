@@ -8,6 +8,7 @@ from rgbnir_jax.models.corr import build_corr_pyramid, lookup_corr
 from rgbnir_jax.models.init import declared_shapes, fresh_variables, unboxed_shapes
 from rgbnir_jax.models.layers import add_bias, instance_norm
 from rgbnir_jax.models.upsample import convex_upsample, pool2x, resize_align_corners
+from tolerance import assert_close
 
 
 def test_corr_pyramid_values():
@@ -108,9 +109,9 @@ def test_encoder_per_sample_equals_the_batched_encoder():
                 == jax.tree_util.tree_structure(variables))
         apply_batched = jax.jit(batched.apply)
         a, b = np.asarray(apply_batched(variables, x)), np.asarray(jax.jit(scanned.apply)(variables, x))
-        np.testing.assert_allclose(b, a, atol=1e-5 * np.abs(a).max())
+        assert_close(b, a)
         single = np.asarray(apply_batched(variables, x[1:2]))  # and each image alone gives its row
-        np.testing.assert_allclose(b[1:2], single, atol=1e-5 * np.abs(a).max())
+        assert_close(b[1:2], single)
 
 
 
@@ -166,7 +167,7 @@ def test_bias_gradient_in_float32_is_autodiff():
     ours = jax.grad(loss(add_bias), argnums=(0, 1))(y, bias)
     ref = jax.grad(loss(lambda y, b: y + b), argnums=(0, 1))(y, bias)
     for a, b in zip(ours, ref):
-        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-6, atol=1e-6)
+        assert_close(a, b)
 
 
 def _instance_norm_autodiff(x, eps=1e-5):
@@ -182,7 +183,7 @@ def test_instance_norm_gradient_is_autodiff():
     g = jnp.asarray(rng.standard_normal(x.shape), jnp.float32)
     ours = jax.grad(lambda x: jnp.sum(jnp.sin(instance_norm(x)) * g))(x)
     ref = jax.grad(lambda x: jnp.sum(jnp.sin(_instance_norm_autodiff(x)) * g))(x)
-    np.testing.assert_allclose(np.asarray(ours), np.asarray(ref), rtol=1e-5, atol=1e-6)
+    assert_close(ours, ref)
     with jax.enable_x64(True):
         from jax.test_util import check_grads
         check_grads(instance_norm, (jnp.asarray(np.asarray(x), jnp.float64),), order=1, modes=("rev",),

@@ -8,8 +8,7 @@ import pytest
 import rgbnir_jax
 from rgbnir_jax.models.raft_stereo import RAFTStereo
 from conftest import fixture_state_dict, load_fixture, nchw_to_nhwc
-
-TOL_PX = 1e-3
+from tolerance import DISPARITY_PX, assert_close, assert_disparity_close
 
 
 @pytest.fixture(scope="module")
@@ -32,19 +31,53 @@ def test_state_dict_keys_all_accounted_for(reference):
     assert not report.ignored
 
 
-def test_feature_and_context_encoders(reference):
-    fixture, model, image1, image2 = reference
+ENCODER_OUTPUTS = ("fmap1", "fmap2", *(f"cnet_out{i}_{part}" for i in range(3) for part in ("net", "inp")))
+
+
+@pytest.fixture(scope="module")
+def encoders(reference):
+    """The jitted feature and context encoders: variables -> the fixture's encoder outputs by name (NHWC)."""
+    _, model, image1, image2 = reference
     module = RAFTStereo(model.config)
-    fmap1, fmap2 = jax.jit(lambda v, a, b: module.apply(v, a, b, method=RAFTStereo.encode).fmaps["image"])(
-        model.variables, image1, image2)
-    np.testing.assert_allclose(fmap1, nchw_to_nhwc(fixture["fmap1"]), atol=2e-4)
-    np.testing.assert_allclose(fmap2, nchw_to_nhwc(fixture["fmap2"]), atol=2e-4)
-    levels = jax.jit(lambda v, a: module.apply(
-        v, module.apply(v, a, method=lambda m, a: 2 * (a / 255.0) - 1), method=lambda m, x: m.cnet(x)))(
-        model.variables, jnp.asarray(image1))
-    for i, (net, inp) in enumerate(levels):
-        np.testing.assert_allclose(net, nchw_to_nhwc(fixture[f"cnet_out{i}_net"]), atol=2e-4)
-        np.testing.assert_allclose(inp, nchw_to_nhwc(fixture[f"cnet_out{i}_inp"]), atol=2e-4)
+
+    @jax.jit
+    def run(variables):
+        fmap1, fmap2 = module.apply(variables, image1, image2, method=RAFTStereo.encode).fmaps["image"]
+        levels = module.apply(variables, 2 * (jnp.asarray(image1) / 255.0) - 1, method=lambda m, x: m.cnet(x))
+        out = {"fmap1": fmap1, "fmap2": fmap2}
+        for i, (net, inp) in enumerate(levels):
+            out[f"cnet_out{i}_net"], out[f"cnet_out{i}_inp"] = net, inp
+        return out
+
+    return run
+
+
+def test_feature_and_context_encoders(reference, encoders):
+    fixture, model, _, _ = reference
+    outputs = encoders(model.variables)
+    for name in ENCODER_OUTPUTS:
+        assert_close(outputs[name], nchw_to_nhwc(fixture[name]), err_msg=name)
+
+
+@pytest.mark.parametrize("network", ["fnet", "cnet"])
+def test_parity_check_catches_a_perturbed_weight(reference, encoders, network):
+    """The encoders' tolerance is tight enough: one weight of a residual block moved by 1e-3 fails it."""
+    fixture, model, _, _ = reference
+    params = dict(model.variables["params"])
+    block = dict(params[network]["layer1.0"])
+    conv1 = dict(block["conv1"])
+    conv1["kernel"] = conv1["kernel"].at[1, 1, 0, 0].add(1e-3)
+    block["conv1"] = conv1
+    params[network] = dict(params[network], **{"layer1.0": block})
+    outputs = encoders(dict(model.variables, params=params))
+    caught = []
+    for name in ENCODER_OUTPUTS:
+        try:
+            assert_close(outputs[name], nchw_to_nhwc(fixture[name]))
+        except AssertionError:
+            caught.append(name)
+    wanted = [n for n in ENCODER_OUTPUTS if n.startswith("fmap" if network == "fnet" else "cnet")]
+    assert caught == wanted, caught
 
 
 def test_every_iteration_within_tolerance(reference):
@@ -54,18 +87,18 @@ def test_every_iteration_within_tolerance(reference):
     expected = -fixture["flow_predictions"][:, :, 0]
     assert disparity.shape == expected.shape
     errors = np.abs(disparity - expected).max(axis=(1, 2, 3))
-    assert np.all(errors <= TOL_PX), errors
+    assert np.all(errors <= DISPARITY_PX), errors
     # and against the float64 run: no worse than the reference's own float32 noise plus tolerance
     errors64 = np.abs(disparity + fixture["flow_predictions_float64"][:, :, 0]).max(axis=(1, 2, 3))
-    assert np.all(errors64 <= TOL_PX), errors64
+    assert np.all(errors64 <= DISPARITY_PX), errors64
 
 
 def test_test_mode_output(reference):
     fixture, model, image1, image2 = reference
     iters = fixture["flow_predictions"].shape[0]
     disparity = np.asarray(model.disparity(image1, image2, iters))
-    np.testing.assert_allclose(disparity, -fixture["flow_up_test_mode"][:, 0], atol=TOL_PX)
-    np.testing.assert_allclose(disparity, np.asarray(model.predictions(image1, image2, iters))[-1], atol=1e-5)
+    assert_disparity_close(disparity, -fixture["flow_up_test_mode"][:, 0])
+    assert_close(disparity, np.asarray(model.predictions(image1, image2, iters))[-1])
 
 
 def test_bfloat16_stays_close(reference):

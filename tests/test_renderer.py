@@ -126,7 +126,9 @@ def test_render_pair_vmaps_and_is_deterministic():
         keys, stack["albedo"], stack["depth"], stack["material"], stack["K"], stack["baseline"], p)
     for i, s in enumerate(scenes):
         single = render_pair(keys[i], s["albedo"], s["depth"], s["material"], s["K"], s["baseline"], p)
-        np.testing.assert_array_equal(np.asarray(batched["nir"][i]), np.asarray(single["nir"]))
+        # uint8 after rounding: a vmapped program may round one value the other way on another CPU kind
+        diff = np.abs(np.asarray(batched["nir"][i], int) - np.asarray(single["nir"], int))
+        assert diff.max() <= 1 and (diff == 0).mean() > 0.999, (diff.max(), (diff == 0).mean())
 
 
 def test_presets_and_validation():

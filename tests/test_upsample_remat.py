@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rgbnir_jax.models.upsample import convex_upsample
+from tolerance import assert_close
 
 
 def _plain(flow, mask, factor):
@@ -22,10 +23,9 @@ def test_values_and_gradients_match_plain():
     rng = np.random.default_rng(0)
     flow = jnp.asarray(rng.standard_normal((2, 5, 7)).astype(np.float32))
     mask = jnp.asarray(rng.standard_normal((2, 5, 7, 9 * 16)).astype(np.float32))
-    np.testing.assert_allclose(np.asarray(convex_upsample(flow, mask, 4)), np.asarray(_plain(flow, mask, 4)),
-                               rtol=1e-6, atol=1e-6)
+    assert_close(convex_upsample(flow, mask, 4), _plain(flow, mask, 4))
     loss = lambda f: (lambda a, b: jnp.sum(jnp.sin(f(a, b, 4))))
     ours = jax.jit(jax.grad(loss(convex_upsample), argnums=(0, 1)))(flow, mask)
     ref = jax.jit(jax.grad(loss(_plain), argnums=(0, 1)))(flow, mask)
     for a, b in zip(ours, ref):
-        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+        assert_close(a, b)
