@@ -39,6 +39,7 @@ TIMESTAMP_ATTRS = ("rgb_left_timestamp_ns", "rgb_right_timestamp_ns", "nir_left_
 EXPOSURE_ATTRS = ("rgb_exposure_left", "rgb_exposure_right", "nir_exposure_left", "nir_exposure_right")
 PNG_FILES = tuple(IMAGE_FILES.values())
 _NUMBERED = re.compile(r"^(\d+)\.hdf5$")
+H5_ERRORS = (OSError, KeyError, RuntimeError)  # what h5py raises on a damaged file (checksums, truncation)
 
 
 def is_working_file(name: str) -> bool:
@@ -93,7 +94,7 @@ def survey_sequence(root: str | os.PathLike) -> SequenceSurvey:
             with h5py.File(path, "r") as f:
                 for frame_id in f.get("frame", {}):
                     entries[frame_id] = path
-        except (OSError, KeyError) as error:
+        except H5_ERRORS as error:
             unreadable[path.name] = " ".join(str(error).split())
     missing = [f"{i}.hdf5" for i in range(max(numbers) + 1) if i not in numbers] if numbers else []
     working, uncommitted, stale, unindexed, folders = [], [], [], [], []
@@ -160,7 +161,7 @@ def _entry_problem(group: h5py.Group, counts: dict) -> str | None:
         counts["unchecked"] += not dataset.fletcher32
         try:
             dataset[()]
-        except OSError:
+        except H5_ERRORS:
             return f"{name} fails its Fletcher-32 checksum (flipped bytes)" if dataset.fletcher32 else \
                 f"{name} cannot be read"
     points, image = group.get("lidar/points"), group.get("image")
@@ -186,7 +187,7 @@ def verify_sequence(root: str | os.PathLike) -> SequenceCheck:
                         group = f["frame"][frame_id]
                         problem = (None if calibration_ok else f"{path.name} has no calibration") or \
                             _entry_problem(group, counts)
-                    except (OSError, KeyError) as error:
+                    except H5_ERRORS as error:
                         problem = f"entry cannot be read ({' '.join(str(error).split())})"
                     if problem is None and not _images_complete(survey.root / frame_id):
                         problem = "images missing, unreadable or of different sizes"
@@ -195,7 +196,7 @@ def verify_sequence(root: str | os.PathLike) -> SequenceCheck:
                         continue
                     frames.append(frame_id)
                     spreads[frame_id] = int(np.ptp([int(group.attrs[a]) for a in TIMESTAMP_ATTRS[:4]]))
-        except (OSError, KeyError) as error:
+        except H5_ERRORS as error:
             broken[path.name] = " ".join(str(error).split())
     orphans = [name for name in survey.unindexed if _images_complete(survey.root / name)]
     partial = [name for name in survey.unindexed if name not in orphans]

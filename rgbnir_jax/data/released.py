@@ -66,7 +66,7 @@ def _dataset(group, key: str, h5_path, fid: str, dtype=None) -> np.ndarray:
     """Dataset `key` of a frame's group as an array; a failed read (checksum) is a DataError naming it."""
     try:
         return np.asarray(group[key], dtype)
-    except OSError as e:
+    except (OSError, RuntimeError) as e:
         raise DataError(f"{h5_path}: frame {fid}: {key} cannot be read ({' '.join(str(e).split())}): its "
                         "checksum fails or the file is damaged") from e
 
@@ -144,7 +144,7 @@ class ReleasedDataset:
                     for fid in f["frame"]:
                         try:
                             attrs = f["frame"][fid].attrs
-                        except (KeyError, OSError) as e:
+                        except (KeyError, OSError, RuntimeError) as e:
                             raise DataError(f"{h5_path}: frame {fid} cannot be read ({e}): the file is "
                                             "damaged") from e
                         if fid in entries:
@@ -159,7 +159,7 @@ class ReleasedDataset:
                             self.filtered_frames.append((str(seq / fid), reason))
                             continue
                         entries[fid] = h5_path
-            except (OSError, DataError) as e:
+            except (OSError, KeyError, RuntimeError, DataError) as e:  # h5py's errors of a damaged file
                 self.policy.handle(e if isinstance(e, DataError) else DataError(f"{h5_path}: {e}"))
         folders = {p.name for p in seq.iterdir() if _is_frame_dir(p)}
         folders -= {name for name in folders - set(entries) if (seq / name / UNCOMMITTED_MARKER).exists()}
@@ -257,7 +257,7 @@ class ReleasedDataset:
                     if "image" in group else {}
                 attrs = {k: (np.asarray(v) if not isinstance(v, (str, bytes)) else _text(v))
                          for k, v in group.attrs.items()}
-            except (KeyError, OSError) as e:
+            except (KeyError, OSError, RuntimeError) as e:
                 raise DataError(f"{h5_path}: frame {fid} cannot be read ({' '.join(str(e).split())}): the file "
                                 "is damaged") from e
         matrix, matrix_source = self._lidar_matrix(h5_path, calib)
