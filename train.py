@@ -2,20 +2,23 @@
 
 Configs: `configs/tiny.py` (a small model on procedural data, minutes on a CPU), `configs/raft_stereo.py`,
 `configs/feature_fusion.py`, `configs/image_fusion.py`, and the demo models' `configs/demo_*.py`; each documents
-its command.  Running the same command again resumes from the latest checkpoint in DIR.  A mistake in the
-command is one line and exit code 2 (`--debug` shows the traceback); Ctrl-C exits 130 and the same command
-resumes.  The logic lives in `rgbnir_jax.training`.
+its command.  Running the same command again resumes from the newest intact checkpoint in DIR (and says
+which).  One run writes into DIR at a time: a second exits 2 naming the first.  A mistake in the command, a
+damaged checkpoint, a full disk, running out of memory or a non-finite loss is one line and exit code 2
+(`--debug` shows the traceback); Ctrl-C exits 130 and the same command resumes.  The logic lives in `rgbnir_jax.training`.
 """
 
 from __future__ import annotations
 
 import pathlib
 import sys
+import warnings
 
 from absl import flags, logging
 from ml_collections import config_flags
 
 from rgbnir_jax.cli import run_command
+from rgbnir_jax.inference import RandomWeightsWarning
 from rgbnir_jax.training.config import validate
 from rgbnir_jax.training.loop import train
 
@@ -65,11 +68,15 @@ def main(argv=None) -> int:
             print(f"config ok: task {config.task}")
             return 0
         logging.set_verbosity(logging.WARNING)  # orbax logs every file it writes at INFO
+        # a run from scratch draws random weights on purpose (configs that need a checkpoint refuse to start)
+        warnings.filterwarnings("ignore", category=RandomWeightsWarning)
         train(config, workdir, stop_after_steps=f["stop"].value)
         return 0
 
     return run_command("train.py", body, debug="--debug" in argv, interrupted=lambda: (
-        f"the same command resumes from the last checkpoint in {f['workdir'].value}"))
+        f"the same command resumes from the last checkpoint in {f['workdir'].value}"),
+        memory_hint=lambda: "lower --config.batch_size (with --config.accum_steps to keep the batch), "
+                            "--config.data.crop or --config.train_iters")
 
 
 if __name__ == "__main__":

@@ -3,6 +3,7 @@ resumes from the latest checkpoint in `workdir`, and runs to `config.num_steps`.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import pathlib
 import time
@@ -12,6 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from rgbnir_jax.cli.folder_lock import hold_folder
 from rgbnir_jax.data.pipeline import make_pipeline
 from rgbnir_jax.training import sharding
 from rgbnir_jax.training.checkpointing import Checkpointer, abstract_like
@@ -28,7 +30,8 @@ __all__ = ["train", "NonFiniteError"]
 
 
 class NonFiniteError(FloatingPointError):
-    """The loss or the gradient became NaN or inf; the run stopped without saving the bad state."""
+    """The loss or the gradient became NaN or inf; the run stopped without saving the bad state (the command
+    lines report it as one line, exit 2)."""
 
 
 def _count(tree) -> int:
@@ -41,7 +44,8 @@ def _check_finite(state, metrics, ckpt: Checkpointer) -> None:
         raise NonFiniteError(
             f"non-finite loss or gradient at step {bad} (last metrics: loss={metrics.get('loss')}, "
             f"grad_norm={metrics.get('grad_norm')}); stopping. No update was applied from that step on and nothing "
-            f"was saved after it; the latest good checkpoint is step {ckpt.latest_step()}.")
+            f"was saved after it; the latest good checkpoint is step {ckpt.latest_step()}. Lower "
+            f"config.optim.learning_rate or config.optim.clip_norm, or check the data, then run again.")
 
 
 @dataclasses.dataclass
@@ -78,13 +82,22 @@ def train(config, workdir: str | pathlib.Path, *, stop_after_steps: int = 0) -> 
     """Train (or resume) the run of `config` in `workdir`; returns the logged metrics of this invocation.
 
     `stop_after_steps` > 0 ends this invocation after that many steps (without saving beyond the periodic
-    checkpoints), e.g. for a job in fixed time slots; running again resumes.
+    checkpoints), e.g. for a job in fixed time slots; running again resumes.  The run holds `workdir`'s
+    one-writer lock (`cli.folder_lock`; process 0 of a multi-process run): a second run on it raises
+    `FolderLockedError` before any work.  It resumes from the newest checkpoint that restores and says which.
     """
     validate(config)  # every key, value and path, before any compilation
     workdir = pathlib.Path(workdir)
     d = config.distributed
     sharding.initialize(d.coordinator_address, d.num_processes, d.process_id)
     sharding.check_batch_size(config.batch_size, config.accum_steps)
+    with contextlib.ExitStack() as stack:
+        if jax.process_index() == 0:
+            stack.enter_context(hold_folder(workdir, "train.py"))
+        return _train(config, workdir, stop_after_steps)
+
+
+def _train(config, workdir: pathlib.Path, stop_after_steps: int) -> list[dict]:
     setup = build_training(config)
     labels, state, step_fn, split = setup.labels, setup.state, setup.step_fn, setup.batch_sharding
 
@@ -96,10 +109,15 @@ def train(config, workdir: str | pathlib.Path, *, stop_after_steps: int = 0) -> 
                              prefetch_batches=config.data.prefetch_batches)
     batches = iter(pipeline)
     ckpt = Checkpointer(workdir / "checkpoints", keep=config.keep_checkpoints)
-    start = 0
-    if ckpt.latest_step() is not None:
-        state, data_state, start = ckpt.restore(abstract_like(state))
-        batches.set_state(data_state)
+    start, resumed = 0, None
+    try:
+        resumed = ckpt.restore_newest_intact(abstract_like(state))
+    except BaseException:
+        ckpt.close()
+        raise
+    if resumed is not None:
+        state, start = resumed.state, resumed.step
+        batches.set_state(resumed.data_state)
 
     flat_labels = jax.tree_util.tree_leaves(labels)
     trainable_n = sum(int(np.prod(s.shape)) for s, l in zip(jax.tree_util.tree_leaves(state.params), flat_labels)
@@ -112,7 +130,12 @@ def train(config, workdir: str | pathlib.Path, *, stop_after_steps: int = 0) -> 
         "frozen_paths": [p for p, l in zip(param_paths(state.params), flat_labels) if l == "frozen"],
         "resumed_from": start})
     logger.message(f"{sharding.describe()}; {_count(state.params) / 1e6:.3f}M parameters "
-                   f"({trainable_n / 1e6:.3f}M trainable); starting at step {start}")
+                   f"({trainable_n / 1e6:.3f}M trainable); starting at step {start}"
+                   + (f" (resumed from checkpoint step {start})" if resumed is not None else ""))
+    if resumed is not None and resumed.damaged:
+        logger.message(f"checkpoint steps {sorted(resumed.damaged)} could not be restored (newest: "
+                       f"{resumed.damaged[max(resumed.damaged)]}); moved to {resumed.moved_to}, resumed from the "
+                       f"newest intact one, step {start}")
 
     history, stop = [], config.num_steps
     window, n_window = None, 0
