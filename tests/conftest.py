@@ -7,7 +7,7 @@ Every program the tests compile, here and in the subprocesses they start (`xla_f
 XLA's LLVM backend at optimisation level 0 (`TEST_XLA_FLAGS`): the same HLO and the same library kernels
 (YNNPACK, Eigen) with unoptimised loops between them, compiled in about half the time (the tiny config's train
 step 12.7 -> 4.7 s on 2 cores), and the suite is mostly compilation.  Speed is measured by
-`python -m rgbnir_jax.bench`, never by the tests.
+`python -m benchmarks`, never by the tests.
 """
 
 from __future__ import annotations

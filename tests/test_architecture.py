@@ -12,7 +12,7 @@ import tomllib
 import pytest
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
-PACKAGES = ("rgbnir_jax", "acquisition")
+PACKAGES = ("rgbnir_jax", "acquisition", "benchmarks")
 # optional dependencies (extras; "onnx" covers onnxruntime), platform-only modules, slow-to-import plotting,
 # tensorboardX (it imports torch whenever torch is installed), scipy.spatial (27 MB in every trainer process
 # for two LiDAR functions), hardware drivers, and the authors' release (a user's clone, imported by the

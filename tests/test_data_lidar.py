@@ -37,7 +37,7 @@ def test_filter_hand_example():
 
 
 def test_filter_on_100k_points():
-    """The filter at the released data's scale (its speed is measured by `python -m rgbnir_jax.bench`)."""
+    """The filter at the released data's scale (its speed is measured by `python -m benchmarks`)."""
     from acquisition.synthetic import procedural_scene
 
     rng = np.random.default_rng(0)

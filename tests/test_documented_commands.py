@@ -304,7 +304,7 @@ MISTAKES = [  # a user's mistake on each command line -> the one line that names
     (["python", "-m", "acquisition", "capture", "--simulate", "--frames", "-1", "--out", "o"], "--frames"),
     (["python", "-m", "rgbnir_jax.data.sample", "--frames", "0"], "--frames must be at least 1"),
     (["python", "-m", "rgbnir_jax.training.extract", "no/such", "o.npz"], "no config.json"),
-    (["python", "-m", "rgbnir_jax.bench", "--areas", "trainig"], "unknown area 'trainig'"),
+    (["python", "-m", "benchmarks", "--areas", "trainig"], "unknown area 'trainig'"),
 ]
 
 

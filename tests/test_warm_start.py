@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import rgbnir_jax
-from rgbnir_jax.bench.warm_start import camera_pan_sequence
+from benchmarks.warm_start import camera_pan_sequence
 from rgbnir_jax.models.padding import pad_amounts
 from rgbnir_jax.models.refinement import flow_init_from_disparity
 

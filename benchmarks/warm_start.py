@@ -1,6 +1,6 @@
 """The warm start on a rendered sequence with camera motion: iterations it needs, and the frames per second.
 
-    python -m rgbnir_jax.bench.warm_start [--checkpoint SRC] [--config-file configs/tiny.py] [--frames 8]
+    python -m benchmarks.warm_start [--checkpoint SRC] [--config-file configs/tiny.py] [--frames 8]
         [--size 96 128] [--shift 2] [--json PATH]
 
 The sequence: one procedural scene (`acquisition.synthetic.procedural_scene`) rendered under day lighting
@@ -110,7 +110,7 @@ def load_model(checkpoint: str | None, config_file: str | None) -> StereoModel:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m rgbnir_jax.bench.warm_start", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.warm_start", description=__doc__.splitlines()[0])
     parser.add_argument("--checkpoint", help="checkpoint source or training workdir (default: fresh weights)")
     parser.add_argument("--config-file", help="training config file whose model section is the architecture "
                                               "(default: guessed from the checkpoint, or the realtime one)")

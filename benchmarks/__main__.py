@@ -1,4 +1,4 @@
-"""`python -m rgbnir_jax.bench [--quick] [--only SUBSTRING] [--areas A,B] [--json PATH]`: benchmarks, one table.
+"""`python -m benchmarks [--quick] [--only SUBSTRING] [--areas A,B] [--json PATH]`: benchmarks, one table.
 
 Compile time is reported apart from the steady-state latency (the median of several runs after a warm-up);
 peak memory is the device's peak where it reports one, else the process's peak resident set (which only
@@ -16,7 +16,7 @@ import sys
 
 import jax
 
-from rgbnir_jax.bench.common import run_case
+from benchmarks.common import run_case
 
 AREAS = ("raft_stereo", "fusion", "data", "training")  # run by default
 EXTRA_AREAS = ("conv_kernels", "export")  # on request (--areas)
@@ -27,7 +27,7 @@ def _fmt(value, spec):
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m rgbnir_jax.bench", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="tiny sizes: check that every case runs")
     parser.add_argument("--only", default="", help="run the cases whose name contains this")
     parser.add_argument("--json", help="also write the rows to this JSON file")
@@ -47,7 +47,7 @@ def main(argv=None) -> int:
     print(header)
     for area in args.areas.split(","):
         try:
-            module = importlib.import_module(f"rgbnir_jax.bench.{area}")
+            module = importlib.import_module(f"benchmarks.{area}")
         except ImportError as err:
             print(f"# {area}: skipped ({err})")
             continue

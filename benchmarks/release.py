@@ -1,7 +1,7 @@
 """The authors' PyTorch release's feature-fusion train step, timed as the training benchmark times ours.
 
 Set `RGBNIR_RELEASE_SRC` to a clone of `divisonofficer/Pixel_aligned_RGB_NIR_Stereo` (torch installed) and
-`python -m rgbnir_jax.bench --areas training` adds a `release_train_step_*` row before each of our
+`python -m benchmarks --areas training` adds a `release_train_step_*` row before each of our
 feature-fusion rows, so the two run back to back on the same machine.  Its `net/` package is imported from
 that clone at run time; nothing of it is copied here.
 

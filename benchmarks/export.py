@@ -1,12 +1,12 @@
 """Benchmarks of the exported stereo programs: jitted JAX, the `jax.export` artifact and ONNX on onnxruntime.
 
-`python -m rgbnir_jax.bench --areas export`.  Each model is timed three ways on the same inputs: the jitted
+`python -m benchmarks --areas export`.  Each model is timed three ways on the same inputs: the jitted
 JAX program (`make_disparity_fn` / `make_feature_fusion_fn`, compile timed apart), the deserialized `jax.export` artifact
 (`load_exported`; its first call compiles and is the warm-up) and the ONNX graph on onnxruntime's CPU
 provider (`load_onnx`, default threads; needs the `[export]` extra, else the ONNX rows are skipped).  Weights
 are fresh (timing does not depend on their values).  The conversions themselves run in `setup`, untimed.
 
-The warm start's measurement on a rendered sequence is `python -m rgbnir_jax.bench.warm_start`.
+The warm start's measurement on a rendered sequence is `python -m benchmarks.warm_start`.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import numpy as np
 
 from rgbnir_jax import (FeatureFusionConfig, RAFTStereoConfig, StereoModel, export, load_feature_fusion_model,
                         load_stereo_model, make_disparity_fn, make_feature_fusion_fn)
-from rgbnir_jax.bench.common import Case
+from benchmarks.common import Case
 
 _TMP = tempfile.TemporaryDirectory(prefix="rgbnir-bench-export-")
 

@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rgbnir_jax import RAFTStereoConfig, load_stereo_model, make_disparity_fn
-from rgbnir_jax.bench.common import Case, compiled_flops
+from benchmarks.common import Case, compiled_flops
 from rgbnir_jax.models.raft_stereo import RAFTStereo
 
 STANDARD_REFERENCE_S = 22.5

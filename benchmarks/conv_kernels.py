@@ -14,9 +14,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rgbnir_jax.bench.common import Case
-from rgbnir_jax.models.conv_vjp import _shifted_products
-from rgbnir_jax.models.winograd import winograd_conv3x3
+from benchmarks.common import Case
+
+# The kernel formulations themselves (internal names: this module times them against each other).
+try:
+    from rgbnir_jax.ops.cpu_conv import _shifted_products
+    from rgbnir_jax.ops.winograd import winograd_conv3x3
+except ImportError:  # before the kernels moved out of `rgbnir_jax.models` (issue 25)
+    from rgbnir_jax.models.conv_vjp import _shifted_products
+    from rgbnir_jax.models.winograd import winograd_conv3x3
 
 # (N, H, W, Cin) -> Cout
 SHAPES = (

@@ -1,7 +1,7 @@
 """The measuring helpers every benchmark module shares.
 
-A benchmark module (`rgbnir_jax/bench/<area>.py`) exposes `benchmarks(*, quick: bool) -> list[Case]`;
-`python -m rgbnir_jax.bench` runs them all and prints one table.  Compile time is measured apart from the
+A benchmark module (`benchmarks/<area>.py`) exposes `benchmarks(*, quick: bool) -> list[Case]`;
+`python -m benchmarks` runs them all and prints one table.  Compile time is measured apart from the
 steady-state latency (median of `repeats` runs after compilation); peak memory is the process's peak
 resident set on CPU and the device's peak bytes in use on an accelerator.
 """

@@ -13,7 +13,7 @@ import numpy as np
 
 from rgbnir_jax import FeatureFusionConfig, load_feature_fusion_model, load_image_fusion_model
 from rgbnir_jax import make_feature_fusion_fn, make_image_fusion_fn
-from rgbnir_jax.bench.common import Case
+from benchmarks.common import Case
 
 FEATURE_REFERENCE_S = 22.9
 IMAGE_REFERENCE_S = 8.7

@@ -11,7 +11,7 @@ in bfloat16 (the recipe's dtype: bfloat16 compute, float32 parameters, optimiser
 `forward` row (the loss alone, no gradient).  Also the RAFT-Stereo fine-tuning step (`configs/raft_stereo.py`)
 and the image-fusion step (`configs/image_fusion.py`, HSVNet through a frozen RAFT-Stereo) at 160 x 352,
 4 iterations, in both dtypes.  `quick=True`: 64 x 96 and 2 iterations.  With `RGBNIR_RELEASE_SRC` set to a
-clone of the authors' release, a `release_train_step_*` row (`rgbnir_jax.bench.release`) runs before ours;
+clone of the authors' release, a `release_train_step_*` row (`benchmarks.release`) runs before ours;
 with `RGBNIR_RAFT_STEREO_SRC` too (a princeton-vl/RAFT-Stereo clone), the fine-tuning and image-fusion rows
 get theirs.
 
@@ -102,15 +102,15 @@ import pathlib
 import jax
 import numpy as np
 
-from rgbnir_jax.bench.common import Case
-from rgbnir_jax.bench.release import (image_fusion_step_setup, raft_stereo_source, raft_stereo_step_setup,
+from benchmarks.common import Case
+from benchmarks.release import (image_fusion_step_setup, raft_stereo_source, raft_stereo_step_setup,
                                      release_source, release_step_setup)
 from rgbnir_jax.training import sharding
 from rgbnir_jax.training.config import procedural_source, validate
 from rgbnir_jax.training.loop import build_training
 from rgbnir_jax.training.memory import compile_step
 
-CONFIG_DIR = pathlib.Path(__file__).resolve().parents[2] / "configs"
+CONFIG_DIR = pathlib.Path(__file__).resolve().parents[1] / "configs"
 CONFIG_PATH = CONFIG_DIR / "feature_fusion.py"
 
 
@@ -226,7 +226,7 @@ def benchmarks(*, quick: bool) -> list[Case]:
                           repeats=repeats, units="samples", note="loss only, no gradient"))
     h, w, iters = sizes[0]
     stereo = None if quick else raft_stereo_source()
-    references = {  # run before ours, back to back, when the clones are named (`rgbnir_jax.bench.release`)
+    references = {  # run before ours, back to back, when the clones are named (`benchmarks.release`)
         "raft_stereo": stereo and (raft_stereo_step_setup(stereo, h, w, iters), "princeton-vl train_stereo step"),
         "image_fusion": stereo and release and (image_fusion_step_setup(release, stereo, h, w, iters),
                                                 "the release's HSVNet step through princeton-vl RAFT-Stereo"),

@@ -8,7 +8,7 @@ import jax
 import numpy as np
 
 from acquisition.synthetic import prepare_scene, procedural_scene, render_pair, sample_lighting
-from rgbnir_jax.bench.common import Case
+from benchmarks.common import Case
 from rgbnir_jax.data import open_dataset
 from rgbnir_jax.data.lidar import refine_disparity_points
 from rgbnir_jax.data.sample import write_sample

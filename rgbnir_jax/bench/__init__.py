@@ -1,1 +1,0 @@
-"""Benchmarks: `python -m rgbnir_jax.bench` (see `__main__`)."""
