@@ -90,8 +90,8 @@ def test_checkpoint_folder_is_searched(tmp_path):
     assert found["raft"].name == "raftstereo-middlebury.pth"
     assert found["image_fusion"].name == "model_image_fusion.npz"
     assert "--feature-fusion" in reasons["feature_fusion"]
-    models, why = checkpoints.load_models(found, {"image_fusion"})
-    assert models == {} and "could not load" in why["image_fusion"]
+    with pytest.raises(ValueError, match="--image-fusion: could not load .*model_image_fusion.npz"):
+        checkpoints.load_models(found, {"image_fusion"})  # a bad checkpoint is an error, not a skipped method
 
 
 class _Stereo:

@@ -89,18 +89,19 @@ def _loaders() -> dict[str, Callable]:
 
 
 def load_models(paths: dict[str, pathlib.Path], needed: set[str]) -> tuple[dict[str, Any], dict[str, str]]:
-    """Load the `needed` models found in `paths`: ({model: object}, {model: reason it is unavailable}).
+    """Load the `needed` models found in `paths`: ({model: object}, {}) (the second for compatibility).
 
-    A checkpoint that fails to load (wrong tensors, PyTorch missing for a `.pth`, unreadable file) is
-    reported with the loader's message instead of stopping the evaluation.
+    A checkpoint that fails to load (wrong tensors, PyTorch missing for a `.pth`, an unreadable or damaged
+    file) is an error naming the flag and the file: a method is never skipped because its weights are bad.
     """
     loaders = _loaders()
-    models, reasons = {}, {}
+    models: dict[str, Any] = {}
     for model in sorted(needed):
         if model not in paths:
             continue
         try:
             models[model] = loaders[model](str(paths[model]))
-        except Exception as err:  # noqa: BLE001 -- any unreadable checkpoint is reported, not fatal
-            reasons[model] = f"could not load {paths[model]}: {type(err).__name__}: {err}"
-    return models, reasons
+        except (ValueError, OSError, ImportError, KeyError, TypeError) as err:
+            text = " ".join(str(err.args[0] if isinstance(err, KeyError) and err.args else err).split())
+            raise ValueError(f"{FLAGS[model]}: could not load {paths[model]}: {text}") from err
+    return models, {}

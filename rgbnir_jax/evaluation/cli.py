@@ -8,6 +8,7 @@ import sys
 import time
 
 from rgbnir_jax.cli import run_command
+from rgbnir_jax.cli.folder_lock import hold_folder
 from rgbnir_jax.data import FORMATS, open_dataset
 
 from . import checkpoints, figures, report
@@ -75,7 +76,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="built-in sequence: seed")
     p.add_argument("--max-frames", type=int, default=None, help="evaluate only the first N frames")
     p.add_argument("--export-fused", metavar="DIR", help="also write the fused images for COLMAP / YOLO tools")
-    p.add_argument("--fresh", action="store_true", help="discard earlier per-frame results in --out")
+    p.add_argument("--fresh", action="store_true", help="start over: discard the per-frame results an earlier "
+                   "run wrote in --out (a rerun with other settings is refused without it)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
@@ -92,10 +94,18 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     return run_command("eval.py", lambda: _run(args), debug=args.debug,
                        interrupted=lambda: f"the per-frame results so far are in {args.out}; the same command "
-                                           "resumes")
+                                           "resumes",
+                       memory_hint=lambda: "evaluate smaller frames (--size, or a downscaled --data), fewer "
+                                           "--iters / --feature-fusion-iters")
 
 
 def _run(args) -> int:
+    """Hold `--out`'s one-writer lock (a second eval.py on it exits 2 naming the first), then evaluate."""
+    with hold_folder(args.out, "eval.py"):
+        return _evaluate(args)
+
+
+def _evaluate(args) -> int:
     start = time.perf_counter()
     try:
         methods = select_methods(args.methods)

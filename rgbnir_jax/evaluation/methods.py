@@ -25,6 +25,7 @@ import cv2
 import jax
 import numpy as np
 
+from rgbnir_jax.checkpoint import tensor_digest, variables_to_state_dict
 from rgbnir_jax.fusion import classical
 
 from .baselines import EXTERNAL_BASELINES
@@ -201,6 +202,7 @@ class MethodRunner:
         self.max_disparity = max_disparity
         self.learned_fusion = learned_fusion
         self._fusions: dict[str, Any] = {}
+        self._identities: dict[str, dict] = {}
 
     def missing(self, method: Method) -> list[str]:
         """The model weights `method` needs that are not loaded (empty: it can run).  A method that can never
@@ -209,6 +211,38 @@ class MethodRunner:
             return [method.name]
         return sorted(n for n in method.needs if n not in self.models)
 
+    def model_identity(self, name: str) -> dict:
+        """What identifies a loaded model's numbers: a digest of its tensors, its compute dtype and config."""
+        model = self.models.get(name)
+        if model is None:
+            return {}
+        if name not in self._identities:
+            variables = getattr(model, "variables", None)
+            config = getattr(model, "config", None)
+            self._identities[name] = {
+                "weights": tensor_digest(variables_to_state_dict(variables)) if variables is not None else None,
+                "dtype": str(getattr(model, "compute_dtype", "")) or None,
+                "config": repr(config) if config is not None else None}
+        return self._identities[name]
+
+    def parameters(self, method: Method) -> dict:
+        """Every setting that changes `method`'s numbers: its matcher and input, iterations (resolved to the
+        model's default), SGBM's range, the learned fusion's batching, and each model's identity."""
+        out: dict = {"matcher": method.matcher, "input": method.input}
+        if method.matcher == "raft":
+            model = self.models.get("raft")
+            out["iters"] = self.raft_iters or getattr(getattr(model, "config", None), "valid_iters", None)
+        elif method.matcher == "feature-fusion":
+            model = self.models.get("feature_fusion")
+            out["iters"] = self.feature_fusion_iters or getattr(getattr(model, "config", None), "valid_iters", None)
+        elif method.matcher == "sgbm":
+            out["max_disparity"] = self.max_disparity  # None: from each frame's width or benchmark
+        if method.input == "learned":
+            out["learned_fusion"] = self.learned_fusion
+        for name in sorted(method.needs):
+            out[name] = self.model_identity(name)
+        return out
+
     def source(self, method: Method) -> str:
         """`method.source` with this runner's variant (the learned fusion's batching)."""
         if method.input == "learned" and self.learned_fusion == "view":
@@ -216,20 +250,23 @@ class MethodRunner:
         return method.source
 
     def input_pair(self, frame: dict, name: str, cache: dict) -> tuple[np.ndarray, np.ndarray]:
-        """(left, right) (H, W, 3) float32 0..255 of input `name` for `frame`, computed once per `cache`."""
+        """(left, right) (H, W, 3) of input `name` for `frame`, computed once per `cache`: RGB and NIR as the
+        frame holds them (uint8), fused images float32 in 0..255."""
         if name in cache:
             return cache[name]
-        rgb = np.stack([frame["rgb_left"], frame["rgb_right"]]).astype(np.float32)
+        rgb_views = np.stack([frame["rgb_left"], frame["rgb_right"]])
+        rgb = rgb_views.astype(np.float32)
         if name != "rgb":
             if "nir_left" not in frame or "nir_right" not in frame:
                 raise ValueError(f"input {name!r} needs the NIR views, and frame {frame.get('frame_id')} has none")
-            nir = np.stack([frame["nir_left"], frame["nir_right"]]).astype(np.float32)
-            if nir.ndim == 3:
-                nir = nir[..., None]
+            nir_views = np.stack([frame["nir_left"], frame["nir_right"]])
+            nir_views = nir_views[..., None] if nir_views.ndim == 3 else nir_views
+            nir = nir_views.astype(np.float32)
+        # RGB and NIR keep their dtype (uint8): a dark frame in float could pass for a 0..1 image
         if name == "rgb":
-            pair = rgb
+            pair = rgb_views
         elif name == "nir":
-            pair = np.repeat(nir, 3, axis=-1)
+            pair = np.repeat(nir_views, 3, axis=-1)
         elif name == "learned":
             if "image_fusion" not in self.models:
                 raise ValueError("input 'learned' needs the image-fusion model, which is not loaded")
@@ -244,7 +281,8 @@ class MethodRunner:
             pair = np.asarray(self._fusions[name](rgb, nir))
         else:
             raise ValueError(f"input must be one of {INPUTS}, got {name!r}")
-        cache[name] = (np.asarray(pair[0], np.float32), np.asarray(pair[1], np.float32))
+        keep = np.uint8 if np.asarray(pair).dtype == np.uint8 else np.float32
+        cache[name] = (np.asarray(pair[0], keep), np.asarray(pair[1], keep))
         return cache[name]
 
     def disparity(self, method: Method, frame: dict, cache: dict) -> tuple[np.ndarray, dict]:
@@ -255,10 +293,9 @@ class MethodRunner:
         if missing:
             raise ValueError(f"method {method.name} needs {', '.join(missing)} weights, not loaded")
         if method.matcher == "feature-fusion":
-            nir_l, nir_r = (np.asarray(frame[k], np.float32) for k in ("nir_left", "nir_right"))
             out = self.models["feature_fusion"].disparity(
-                np.asarray(frame["rgb_left"], np.float32), np.asarray(frame["rgb_right"], np.float32),
-                nir_l, nir_r, iters=self.feature_fusion_iters)
+                *(np.asarray(frame[k]) for k in ("rgb_left", "rgb_right", "nir_left", "nir_right")),
+                iters=self.feature_fusion_iters)
             return np.asarray(out)[0].astype(np.float32), {}
         left, right = self.input_pair(frame, method.input, cache)
         if method.matcher == "raft":

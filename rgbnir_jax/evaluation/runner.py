@@ -1,15 +1,19 @@
 """The evaluation loop: frames x methods, one record per (frame, method) appended as it is computed.
 
 Files under `out/`:
-- `run.json`: what is evaluated (the dataset's identity and the settings that change the records: the maximum
-  depth, the learned fusion's batching); a rerun with the same `out` and another dataset or other settings is
-  refused unless `fresh=True`.
+- `run.json`: what the records were made with: the dataset's identity (its folder), frame count and a digest
+  of its frame list, the run-wide settings (maximum depth, the learned fusion's batching, what the caller
+  adds), and per method every parameter that changes its numbers (`MethodRunner.parameters`: iterations,
+  SGBM's range, each model's weights digest, dtype and config).  A rerun into the same `out` is the same run
+  or refused with one line saying what differs, unless `fresh=True` (which removes only the records and
+  figure data this module wrote).  Methods new to `out` are added to it.
 - `frames.jsonl`: one JSON record per line, flushed and synced after each, so an interrupted evaluation loses
   at most the method it was running.  Kinds: `result` (index, frame_id, condition, method, additive
   `disparity` / `depth` statistics of `metrics.py` or None, `benchmark` statistics of `benchmark_metrics.py`
   on a Middlebury / ETH3D / KITTI item or None, seconds, extra), `bad_frame` (unreadable frame
   and its error), `method_error` (a method that raised on a frame).  On a rerun the records already there
-  are kept and only the missing (frame, method) pairs are computed; a torn last line is dropped.
+  are kept and only the missing (frame, method) pairs are computed; a torn last line is dropped, a bad line
+  elsewhere is an error naming it.
 - `figdata/<condition>/`: the inputs, ground truth and every method's disparity of the first frame of each
   condition (the figure frame), as `.npy`, written before the frame's records so a resumed run has them.
 """
@@ -27,6 +31,7 @@ import numpy as np
 from tqdm import tqdm
 
 from . import benchmark_metrics, metrics
+from .frames import frame_list_digest, frame_paths
 from .methods import Method, MethodRunner
 
 FRAMES_FILE = "frames.jsonl"
@@ -34,20 +39,33 @@ RUN_FILE = "run.json"
 FIGDATA = "figdata"
 
 
+class RecordsError(ValueError):
+    """A records file has a bad line that is not its torn last line: damaged, not merely interrupted."""
+
+
 def read_records(path) -> list[dict]:
-    """Records of a `frames.jsonl`, dropping (and truncating the file at) a torn last line."""
+    """Records of a `frames.jsonl`.  Only a torn last line (what a kill in the middle of a write leaves) is
+    dropped, and the file truncated before it; a bad line elsewhere raises `RecordsError` naming it."""
     path = pathlib.Path(path)
     if not path.exists():
         return []
+    lines = path.read_bytes().split(b"\n")
+    if lines and lines[-1] == b"":
+        lines.pop()
     records, good_bytes = [], 0
-    with open(path, "rb") as f:
-        for line in f:
-            try:
-                records.append(json.loads(line))
-            except json.JSONDecodeError:
-                break
-            good_bytes += len(line)
-    if good_bytes != path.stat().st_size:
+    for number, line in enumerate(lines, 1):
+        try:
+            record = json.loads(line)
+            if not isinstance(record, dict) or "kind" not in record or "index" not in record:
+                raise ValueError("not a record (no kind and index)")
+        except ValueError as err:  # JSONDecodeError is a ValueError
+            if number == len(lines):
+                break  # the torn last line
+            raise RecordsError(f"{path}: line {number} of {len(lines)} is damaged ({err}): not a torn last "
+                               "line; move the file away or pass --fresh to start over") from err
+        records.append(record)
+        good_bytes += len(line) + 1
+    if good_bytes < path.stat().st_size:
         with open(path, "r+b") as f:
             f.truncate(good_bytes)
     return records
@@ -59,22 +77,49 @@ def _append(f, record: dict) -> None:
     os.fsync(f.fileno())
 
 
-def _prepare_out(out: pathlib.Path, identity: str, n_frames: int, settings: dict, fresh: bool) -> None:
+def _differences(old, new, prefix: str = "") -> list[str]:
+    """'key: old -> new' for every leaf where two JSON values differ (nested dicts walked)."""
+    if isinstance(old, dict) and isinstance(new, dict):
+        out = []
+        for key in sorted(set(old) | set(new), key=str):
+            out += _differences(old.get(key), new.get(key), f"{prefix}{key}" if not prefix else f"{prefix} {key}")
+        return out
+    if old == new:
+        return []
+    show = lambda v: (v[:19] + "...") if isinstance(v, str) and v.startswith("sha256:") else v  # noqa: E731
+    return [f"{prefix or 'value'}: {show(old)!r} then, {show(new)!r} now"]
+
+
+def _prepare_out(out: pathlib.Path, info: dict, methods: dict[str, dict], fresh: bool) -> None:
+    """Check that `out`'s earlier records were made by the same run (module doc), then write `run.json`.
+
+    `info`: the dataset, its frame count and frame list, the run's settings; `methods`: each method's
+    parameters.  Methods new to `out` are added; a method present in both must have the same parameters.
+    """
     out.mkdir(parents=True, exist_ok=True)
-    run_path = out / RUN_FILE
-    info = {"dataset": identity, "frames": n_frames, "settings": settings}
+    run_path, frames_path = out / RUN_FILE, out / FRAMES_FILE
     if fresh:
-        (out / FRAMES_FILE).unlink(missing_ok=True)
+        frames_path.unlink(missing_ok=True)
         shutil.rmtree(out / FIGDATA, ignore_errors=True)
-    elif run_path.exists() and (out / FRAMES_FILE).exists():
+    recorded = {}
+    if frames_path.exists() and frames_path.stat().st_size:
+        if not run_path.exists():
+            raise ValueError(f"out: {out} holds {FRAMES_FILE} but no {RUN_FILE} saying how it was made; pass "
+                             "--fresh or another --out")
         old = json.loads(run_path.read_text())
-        if (old.get("dataset"), old.get("frames")) != (identity, n_frames):
+        if (old.get("dataset"), old.get("frames")) != (info["dataset"], info["frames"]):
             raise ValueError(f"out: {out} holds results of {old.get('dataset')!r} ({old.get('frames')} frames), "
-                             f"not of {identity!r} ({n_frames} frames); pass --fresh or another --out")
-        if old.get("settings", {}) != settings:
-            raise ValueError(f"out: {out} holds results made with {old.get('settings', {})}, not {settings}; "
-                             "pass --fresh or another --out")
-    run_path.write_text(json.dumps(info, indent=1))
+                             f"not of {info['dataset']!r} ({info['frames']} frames); pass --fresh or another --out")
+        diffs = _differences({k: old.get(k) for k in ("frame_list", "settings")},
+                             {k: info[k] for k in ("frame_list", "settings")})
+        recorded = old.get("methods") or {}
+        for name in sorted(set(recorded) & set(methods)):
+            diffs += _differences(recorded[name], methods[name], name)
+        if diffs:
+            shown = "; ".join(diffs[:4]) + (f"; and {len(diffs) - 4} more" if len(diffs) > 4 else "")
+            raise ValueError(f"out: {out} holds results made with other settings ({shown}); pass --fresh to "
+                             "start over, or another --out")
+    run_path.write_text(json.dumps({**info, "methods": {**recorded, **methods}}, indent=1))
 
 
 def _figure_dir(out: pathlib.Path, frame: dict, index: int) -> pathlib.Path | None:
@@ -135,7 +180,7 @@ def _postfix(running: dict[str, dict], methods: list[Method]) -> dict:
 
 def evaluate(dataset, runner: MethodRunner, methods: list[Method], out, *, identity: str, fresh: bool = False,
              progress: bool = True, on_frame: Callable[[dict, dict], None] | None = None,
-             max_depth_m: float = metrics.DEFAULT_MAX_DEPTH_M) -> list[dict]:
+             max_depth_m: float = metrics.DEFAULT_MAX_DEPTH_M, settings: dict | None = None) -> list[dict]:
     """Evaluate `methods` on every frame of `dataset`, resuming from `out/frames.jsonl`; returns all records.
 
     Args:
@@ -147,11 +192,16 @@ def evaluate(dataset, runner: MethodRunner, methods: list[Method], out, *, ident
       on_frame: called as `on_frame(frame, input_cache)` on each loaded frame (e.g. to export fused images);
         when given, frames whose results are all there are still loaded.
       max_depth_m: the depth metrics' maximum depth in metres (`metrics` module doc).
+      settings: more run-wide settings that change numbers (JSON-able), recorded and compared with `run.json`.
+    Raises ValueError (nothing computed) when `out` holds records of another run (module doc).
     """
     out = pathlib.Path(out)
     settings = {"max_depth_m": float(max_depth_m),
-                "learned_fusion": getattr(runner, "learned_fusion", "pair")}
-    _prepare_out(out, identity, len(dataset), settings, fresh)
+                "learned_fusion": getattr(runner, "learned_fusion", "pair"), **(settings or {})}
+    info = {"dataset": identity, "frames": len(dataset), "frame_list": frame_list_digest(frame_paths(dataset)),
+            "settings": settings}
+    parameters = {m.name: runner.parameters(m) if hasattr(runner, "parameters") else {} for m in methods}
+    _prepare_out(out, info, parameters, fresh)
     records = read_records(out / FRAMES_FILE)
     done: dict[int, set] = {}
     running: dict[str, dict] = {}
@@ -173,7 +223,8 @@ def evaluate(dataset, runner: MethodRunner, methods: list[Method], out, *, ident
                 continue
             try:
                 frame = dataset[index]
-            except (ValueError, OSError, KeyError) as err:  # DataError is a ValueError
+            except (ValueError, OSError, KeyError, IndexError, TypeError) as err:  # DataError is a ValueError;
+                # IndexError / TypeError: a malformed array in the frame's files (e.g. a calibration matrix)
                 _append(f, {"kind": "bad_frame", "index": index, "method": "*",
                             "error": f"{type(err).__name__}: {err}"})
                 bar.update(1)
