@@ -5,9 +5,12 @@
   rgbnir-stereo --sequence data/sample --method image-fusion --out out/disp               # a dataset folder
   rgbnir-stereo --left left.mp4 --right right.mp4 --method sgbm                           # two videos
 
-Per input pair it writes `<out>/<left stem>.npy` (float32 (H, W) disparity, pixels), `.pfm`, `_disp16.png`
-(uint16 = disparity x 256, 0 invalid: KITTI's convention), `_colour.png`, and with a calibration (dataset
-folders) a `.ply` point cloud.  `--model` defaults to the demo weights in `checkpoints/demo/` (small models
+Per input pair it writes `<out>/<name>.npy` (float32 (H, W) disparity, pixels, raw: negative where matching
+failed), `.pfm`, `_disp16.png` (uint16 = disparity x 256, 0 invalid: KITTI's convention, so negatives become
+0; it says how many), `_colour.png`, and with a calibration (dataset folders) a `.ply` point cloud.  <name> is
+the input's path relative to the inputs' common folder (subfolders mirrored: `--left 'g/*/left.png'` writes
+`<out>/a/left.npy`, ...; a dataset frame `<sequence>/<frame>`); two inputs with one name are an error before
+any work.  One rgbnir-stereo writes into an --out at a time.  `--model` defaults to the demo weights in `checkpoints/demo/` (small models
 trained on the project's procedural data, not the paper's weights).
 """
 
@@ -17,13 +20,12 @@ import argparse
 import itertools
 import pathlib
 import sys
-import traceback
 
 import numpy as np
 from tqdm import tqdm
 
-from rgbnir_jax.checkpoint import CheckpointMismatchError
-from rgbnir_jax.data import DataError
+from rgbnir_jax.cli import run_command
+from rgbnir_jax.cli.folder_lock import hold_folder
 from rgbnir_jax.evaluation.methods import default_max_disparity, sgbm_disparity
 from rgbnir_jax.inference import DEMO_WEIGHTS, load_feature_fusion_model, load_image_fusion_model, load_stereo_model
 from rgbnir_jax.predict.inputs import count, dataset_pairs, file_pairs
@@ -89,6 +91,21 @@ def make_predictor(args):
     return image_fusion
 
 
+def _loss_summary(totals: dict[str, int], maps: int) -> str:
+    """What the lossy outputs left out, summed over the maps written (empty when nothing was)."""
+    parts = []
+    if totals["png16_invalid"]:
+        parts.append(f"{totals['png16_invalid']} pixels negative or NaN written as 0 (invalid) in _disp16.png")
+    if totals["png16_clipped"]:
+        parts.append(f"{totals['png16_clipped']} pixels above 255.99 px clipped in _disp16.png")
+    if totals["ply_dropped"]:
+        parts.append(f"{totals['ply_dropped']} pixels without a valid depth left out of the .ply point clouds")
+    if not parts:
+        return ""
+    negative = f"; the .npy / .pfm keep the raw values ({totals['negative']} negative)" if totals["negative"] else ""
+    return f"over the {maps} maps: " + ", ".join(parts) + negative
+
+
 def run(args) -> int:
     if bool(args.sequence) == bool(args.left or args.right):
         raise ValueError("give either --left and --right (files, globs or videos) or --sequence DIR")
@@ -99,35 +116,50 @@ def run(args) -> int:
     total = count(args)  # checks the inputs exist before any model is loaded
     pairs = dataset_pairs(args.sequence) if args.sequence else file_pairs(args.left, args.right, args.nir_left,
                                                                           args.nir_right)
-    first = next(pairs, None)
+    with hold_folder(args.out, "rgbnir-stereo"):
+        return _predict(args, pairs, total)
+
+
+def _predict(args, pairs, total) -> int:
+    first = next(pairs, None)  # also checks that no two inputs share an output name
     if first is None:
         raise ValueError("the inputs hold no stereo pair")
     if args.method in ("feature-fusion", "image-fusion") and first.nir_left is None:
         raise ValueError(f"the {args.method} method needs NIR images: give --nir-left and --nir-right, or a "
                          "--sequence with NIR")
     predict, out, done = make_predictor(args), pathlib.Path(args.out), 0
+    totals = {"negative": 0, "png16_invalid": 0, "png16_clipped": 0, "ply_dropped": 0}
     pairs = itertools.chain([first], pairs)
     try:
         for pair in tqdm(pairs, total=total, desc=args.method, unit="pair"):
-            write_outputs(out, pair.stem, np.asarray(predict(pair)), pair.rgb_left, pair.calibration)
+            _CURRENT["pair"] = f"the {pair.rgb_left.shape[0]} x {pair.rgb_left.shape[1]} pair {pair.stem}"
+            _, counts = write_outputs(out, pair.stem, np.asarray(predict(pair)), pair.rgb_left, pair.calibration)
+            for key, value in counts.items():
+                totals[key] += value
             done += 1
     except KeyboardInterrupt:
         print(f"rgbnir-stereo: interrupted after {done} pairs; their outputs are in {out}; the same command "
               "redoes the rest", file=sys.stderr)
         return 130
     print(f"wrote {done} disparity maps to {out}")
+    summary = _loss_summary(totals, done)
+    if summary:
+        print(summary)
     return 0
+
+
+_CURRENT: dict[str, str] = {}  # the pair being computed, for the out-of-memory message
+
+
+def _memory_hint() -> str:
+    where = _CURRENT.get("pair", "the first pair")
+    return f"on {where}; downscale the inputs, lower --iters, or use --dtype bfloat16"
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    try:
-        return run(args)
-    except (ValueError, DataError, CheckpointMismatchError, FileNotFoundError, ImportError) as error:
-        if args.debug:
-            traceback.print_exc()
-        print(f"rgbnir-stereo: error: {error}", file=sys.stderr)
-        return 2
+    _CURRENT.clear()
+    return run_command("rgbnir-stereo", lambda: run(args), debug=args.debug, memory_hint=_memory_hint)
 
 
 if __name__ == "__main__":

@@ -1,13 +1,17 @@
 """Where `rgbnir-stereo` reads its stereo pairs: image files or globs, a dataset folder, or video files.
 
 Every source yields `Pair`s: a name for the outputs, the RGB views (H, W, 3) uint8, the NIR views (H, W, 1)
-uint8 or None, and the calibration when the source has one.
+uint8 or None, and the calibration when the source has one.  Names are each input's path relative to the
+inputs' common folder (image files: the left file's, suffix dropped; dataset folders: the frame's path under
+the root, e.g. `<sequence>/<frame>`; videos: `<left stem>_<frame number>`), and two inputs that would get
+one name are an error before anything is read.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import glob
+import os
 import pathlib
 from typing import Iterator
 
@@ -15,12 +19,15 @@ import cv2
 import numpy as np
 
 from rgbnir_jax.data import DataError, open_dataset, read_png
+from rgbnir_jax.evaluation.frames import frame_paths
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".m4v", ".webm")
 
 
 @dataclasses.dataclass
 class Pair:
+    """One stereo pair; `stem` is its outputs' name under `--out`, '/'-separated (subfolders mirrored)."""
+
     stem: str
     rgb_left: np.ndarray
     rgb_right: np.ndarray
@@ -47,6 +54,25 @@ def expand(pattern: str | None, name: str) -> list[pathlib.Path]:
     if not paths or not all(p.is_file() for p in paths):
         raise ValueError(f"{name}: no such file: {pattern}")
     return paths
+
+
+def relative_names(paths: list[pathlib.Path]) -> list[str]:
+    """Each path relative to the paths' deepest common folder, without its suffix ('/'-separated): the
+    outputs mirror the inputs' subfolders, so `g/a/left.png` and `g/b/left.png` become `a/left`, `b/left`."""
+    resolved = [p.resolve() for p in paths]
+    root = pathlib.Path(os.path.commonpath([str(p.parent) for p in resolved])) if resolved else pathlib.Path()
+    return [p.relative_to(root).with_suffix("").as_posix() for p in resolved]
+
+
+def check_unique(names: list[str], what: str) -> None:
+    """ValueError before any work when two inputs would write the same outputs."""
+    seen: dict[str, int] = {}
+    for i, name in enumerate(names):
+        key = name.lower()  # a case-insensitive file system would merge these too
+        if key in seen:
+            raise ValueError(f"{what} {seen[key] + 1} and {i + 1} would both write {name}.*; rename one "
+                             "or run them into separate --out folders")
+        seen[key] = i
 
 
 def _check_sizes(pair: Pair) -> Pair:
@@ -90,9 +116,11 @@ def file_pairs(left: str, right: str, nir_left: str | None = None, nir_right: st
                 raise ValueError(f"the videos differ in length: {left} has more than {k} frames, another not")
             yield _check_sizes(Pair(f"{lists[0][0].stem}_{k:06d}", *frames))
         return
+    names = relative_names(lists[0])
+    check_unique(names, "--left files")
     for i, path in enumerate(lists[0]):
         nir = [read_image(x[i], gray=True) if x else None for x in lists[2:]]
-        yield _check_sizes(Pair(path.stem, read_image(path), read_image(lists[1][i]), *nir))
+        yield _check_sizes(Pair(names[i], read_image(path), read_image(lists[1][i]), *nir))
 
 
 def dataset_pairs(folder: str) -> Iterator[Pair]:
@@ -100,9 +128,21 @@ def dataset_pairs(folder: str) -> Iterator[Pair]:
     if not pathlib.Path(folder).is_dir():
         raise ValueError(f"--sequence: no such folder: {folder}")
     dataset = open_dataset(folder)
+    names = frame_paths(dataset)
+    if names is not None:
+        check_unique(names, "--sequence frames")
+    seen: set[str] = set()
     for i in range(len(dataset)):
-        item = dataset[i]
-        yield Pair(str(item["frame_id"]), item["rgb_left"], item["rgb_right"], item.get("nir_left"),
+        try:
+            item = dataset[i]
+        except (IndexError, TypeError, KeyError) as err:  # a malformed array in a frame's files
+            raise DataError(f"{folder}: frame {names[i] if names else i} cannot be read ({type(err).__name__}: "
+                            f"{err})") from err
+        name = names[i] if names is not None else str(item["frame_id"])
+        if names is None:
+            check_unique([*seen, name], "--sequence frames")
+            seen.add(name)
+        yield Pair(name, item["rgb_left"], item["rgb_right"], item.get("nir_left"),
                    item.get("nir_right"), item.get("calibration"))
 
 

@@ -10,13 +10,23 @@ import numpy as np
 
 from rgbnir_jax.data import write_pfm
 
-__all__ = ["write_outputs", "disparity_png16", "colour_map", "point_cloud"]
+__all__ = ["write_outputs", "disparity_png16", "png16_losses", "colour_map", "point_cloud"]
 
 
 def disparity_png16(disparity: np.ndarray) -> np.ndarray:
-    """KITTI's convention: uint16 = round(disparity * 256), 0 where invalid (negative, NaN) or beyond 255.99 px."""
+    """KITTI's convention: uint16 = round(disparity * 256), 0 (invalid) where the disparity is negative or NaN,
+    65535 where it is beyond 255.99 px (clipped); `png16_losses` counts both."""
     d = np.nan_to_num(np.asarray(disparity, np.float64), nan=0.0)
     return np.clip(np.round(d * 256.0), 0, 65535).astype(np.uint16)
+
+
+def png16_losses(disparity: np.ndarray) -> dict[str, int]:
+    """How many pixels `disparity_png16` cannot keep: `invalid` (negative or NaN, written as 0 = invalid) and
+    `clipped` (above 65535 / 256 = 255.996 px, written as 65535)."""
+    d = np.asarray(disparity, np.float64)
+    scaled = np.round(np.where(np.isfinite(d), d, 0.0) * 256.0)
+    return {"invalid": int(np.count_nonzero(~np.isfinite(d) | (scaled < 0))),
+            "clipped": int(np.count_nonzero(np.isfinite(d) & (scaled > 65535)))}
 
 
 def colour_map(disparity: np.ndarray) -> np.ndarray:
@@ -56,16 +66,28 @@ def _write_ply(path: pathlib.Path, points: np.ndarray, colours: np.ndarray) -> N
 
 
 def write_outputs(out: pathlib.Path, stem: str, disparity: np.ndarray, rgb_left: np.ndarray,
-                  calibration: dict | None) -> list[pathlib.Path]:
-    """Write every output of one input pair under `out` as `<stem>.<ext>`; returns the paths written."""
-    out.mkdir(parents=True, exist_ok=True)
+                  calibration: dict | None) -> tuple[list[pathlib.Path], dict[str, int]]:
+    """Write every output of one input pair under `out` as `<stem>.<ext>` (`stem` may hold subfolders).
+
+    Returns the paths written and what the lossy outputs left out, in pixels: `negative` (raw predictions
+    below 0, kept as they are in `.npy` / `.pfm`), `png16_invalid` / `png16_clipped` (`png16_losses`) and
+    `ply_dropped` (pixels without a valid depth, left out of the point cloud; 0 without one).
+    """
+    base = out / stem
+    base.parent.mkdir(parents=True, exist_ok=True)
     disparity = np.asarray(disparity, np.float32)
-    paths = [out / f"{stem}.npy", out / f"{stem}.pfm", out / f"{stem}_disp16.png", out / f"{stem}_colour.png"]
+    paths = [base.with_name(base.name + ext) for ext in (".npy", ".pfm", "_disp16.png", "_colour.png")]
     np.save(paths[0], disparity)
     write_pfm(paths[1], disparity)
-    cv2.imwrite(str(paths[2]), disparity_png16(disparity))
-    cv2.imwrite(str(paths[3]), colour_map(disparity))
+    if not cv2.imwrite(str(paths[2]), disparity_png16(disparity)) or \
+            not cv2.imwrite(str(paths[3]), colour_map(disparity)):
+        raise OSError(f"could not write {paths[2]} / {paths[3]} (disk full or not writable?)")
+    losses = png16_losses(disparity)
+    counts = {"negative": int(np.count_nonzero(disparity < 0)), "png16_invalid": losses["invalid"],
+              "png16_clipped": losses["clipped"], "ply_dropped": 0}
     if calibration is not None and "K_left" in calibration and calibration.get("baseline_m"):
-        paths.append(out / f"{stem}.ply")
-        _write_ply(paths[-1], *point_cloud(disparity, rgb_left, calibration))
-    return paths
+        paths.append(base.with_name(base.name + ".ply"))
+        points, colours = point_cloud(disparity, rgb_left, calibration)
+        _write_ply(paths[-1], points, colours)
+        counts["ply_dropped"] = int(disparity.size - len(points))
+    return paths, counts
