@@ -28,7 +28,7 @@ def test_cli_capture_40_frames_with_jitter_and_drops_keeps_only_tight_frames(tmp
     assert main(["capture", "--simulate", "--frames", "40", "--jitter-ms", "2", "--drop", "0.05", "--seed", "3",
                  "--scene", "pattern", "--out", str(out)]) == 0
     check = verify_sequence(out)
-    assert check.ok and not check.orphans
+    assert check.clean
     assert 3 <= len(check.frames) < 40  # 2 ms of jitter rejects most triggers, but not all
     assert max(check.spreads_ns.values()) <= 1_000_000
     report = __import__("json").loads((out / "capture_report.json").read_text())

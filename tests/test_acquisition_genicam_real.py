@@ -175,8 +175,10 @@ def test_a_device_destroyed_mid_capture_stops_the_capture_cleanly(tmp_path, faul
     assert report.stopped.startswith("error: device fault: camera right Viky serial 1 (rgb_right+nir_right): ")
     assert match in report.stopped
     check = verify_sequence(tmp_path)
-    assert check.ok and not check.orphans and len(check.frames) == report.stored >= 3
-    assert SequenceWriter(tmp_path, nominal_calibration(H, W)).recovery.removed_orphan_frames == []
+    assert check.clean and len(check.frames) == report.stored >= 3
+    writer.close()  # the capture has ended: the folder's lock is free for the next one
+    with SequenceWriter(tmp_path, nominal_calibration(H, W)) as again:
+        assert not again.recovery.removed_anything
     assert not left.acquirer.is_valid()
 
 
