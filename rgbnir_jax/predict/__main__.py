@@ -116,12 +116,12 @@ def run(args) -> int:
     total = count(args)  # checks the inputs exist before any model is loaded
     pairs = dataset_pairs(args.sequence) if args.sequence else file_pairs(args.left, args.right, args.nir_left,
                                                                           args.nir_right)
-    with hold_folder(args.out, "rgbnir-stereo"):
-        return _predict(args, pairs, total)
-
-
-def _predict(args, pairs, total) -> int:
     first = next(pairs, None)  # also checks that no two inputs share an output name
+    with hold_folder(args.out, "rgbnir-stereo"):
+        return _predict(args, first, pairs, total)
+
+
+def _predict(args, first, pairs, total) -> int:
     if first is None:
         raise ValueError("the inputs hold no stereo pair")
     if args.method in ("feature-fusion", "image-fusion") and first.nir_left is None:

@@ -1,0 +1,126 @@
+"""Faults on purpose, `eval.py` (issue 28): a rerun into the same --out is the same run or refused, only a
+torn last records line is dropped, a checkpoint that does not load is an error, one writer per --out, and
+a malformed HDF5 calibration is one line."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import warnings
+
+import h5py
+import numpy as np
+import pytest
+
+import rgbnir_jax
+from rgbnir_jax.evaluation.cli import main
+from rgbnir_jax.evaluation.runner import FRAMES_FILE, RecordsError, read_records
+from rgbnir_jax.inference import RandomWeightsWarning
+
+from conftest import REPO_ROOT
+
+TINY = rgbnir_jax.RAFTStereoConfig(hidden_dims=(16, 16, 16), n_downsample=3, n_gru_layers=1, corr_levels=2,
+                                   corr_radius=2, shared_backbone=True, valid_iters=2)
+ARGS = ["--frames-per-condition", "1", "--size", "32", "32", "--max-frames", "1", "--no-progress",
+        "--no-figures", "--checkpoints", "/nonexistent", "--no-demo", "--methods", "raft-rgb,sgbm-rgb"]
+
+
+@pytest.fixture(scope="module")
+def weights(tmp_path_factory):
+    """Two tiny RAFT-Stereo checkpoints with different weights (seeds 0 and 1)."""
+    root = tmp_path_factory.mktemp("weights")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RandomWeightsWarning)
+        for seed in (0, 1):
+            rgbnir_jax.load_stereo_model(None, TINY, seed=seed).save(root / f"tiny{seed}.npz")
+    return root / "tiny0.npz", root / "tiny1.npz"
+
+
+@pytest.fixture(scope="module")
+def finished(weights, tmp_path_factory):
+    """An --out that holds a finished run with tiny0.npz and the default iterations."""
+    out = tmp_path_factory.mktemp("eval") / "out"
+    assert main(ARGS + ["--raft-stereo", str(weights[0]), "--out", str(out)]) == 0
+    return out
+
+
+def _one_error_line(capsys) -> str:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("eval.py: error:"), err
+    return err[0]
+
+
+@pytest.mark.parametrize("change, what", [(["--iters", "1"], "raft-rgb iters: 2 then, 1 now"),
+                                          ("other weights", "raft-rgb raft weights"),
+                                          (["--max-depth", "10"], "max_depth_m"),
+                                          (["--max-disparity", "32"], "sgbm-rgb max_disparity")])
+def test_a_rerun_with_other_settings_is_refused(finished, weights, capsys, change, what):
+    before = (finished / FRAMES_FILE).read_bytes()
+    model = weights[1] if change == "other weights" else weights[0]
+    extra = [] if change == "other weights" else change
+    rc = main(ARGS + extra + ["--raft-stereo", str(model), "--out", str(finished)])
+    line = _one_error_line(capsys)
+    assert rc == 2 and "holds results made with other settings" in line and what in line and "--fresh" in line
+    assert (finished / FRAMES_FILE).read_bytes() == before  # nothing computed, nothing lost
+
+
+def test_the_same_rerun_resumes_and_fresh_starts_over(finished, weights, capsys, tmp_path):
+    assert main(ARGS + ["--raft-stereo", str(weights[0]), "--out", str(finished)]) == 0
+    assert len(read_records(finished / FRAMES_FILE)) == 2  # one frame x two methods, nothing recomputed
+    out = tmp_path / "fresh"
+    assert main(ARGS + ["--methods", "sgbm-rgb", "--out", str(out)]) == 0
+    (out / "mine.txt").write_text("a user's note")
+    assert main(ARGS + ["--methods", "sgbm-rgb", "--max-depth", "10", "--fresh", "--out", str(out)]) == 0
+    assert (out / "mine.txt").read_text() == "a user's note"  # --fresh removes only what eval.py wrote
+    assert json.loads((out / "run.json").read_text())["settings"]["max_depth_m"] == 10.0
+
+
+def test_only_a_torn_last_line_is_dropped(tmp_path):
+    good = [json.dumps({"kind": "result", "index": i, "method": "m"}) for i in range(3)]
+    path = tmp_path / FRAMES_FILE
+    path.write_text("\n".join(good) + '\n{"kind": "result", "ind')
+    assert len(read_records(path)) == 3
+    assert path.read_text() == "\n".join(good) + "\n"  # truncated before the torn line
+    path.write_text(good[0] + "\n" + '{"kind": "res' + "\n" + good[1] + "\n")
+    with pytest.raises(RecordsError, match="line 2 of 3 is damaged"):
+        read_records(path)
+    assert path.read_text().count("\n") == 3  # a damaged file is left as it is
+
+
+def test_a_checkpoint_that_does_not_load_is_an_error(tmp_path, capsys, weights):
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(weights[0].read_bytes()[:1000])
+    rc = main(ARGS + ["--raft-stereo", str(bad), "--out", str(tmp_path / "out")])
+    line = _one_error_line(capsys)
+    assert rc == 2 and "--raft-stereo: could not load" in line and str(bad) in line
+    assert "skipped" not in capsys.readouterr().out
+
+
+def test_a_second_writer_on_one_out_exits_2(tmp_path, capsys):
+    out = tmp_path / "out"
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time\n"
+                               "from rgbnir_jax.cli.folder_lock import hold_folder\n"
+                               "with hold_folder(sys.argv[1], 'eval.py'):\n"
+                               "    print('held', flush=True); time.sleep(120)", str(out)],
+                              cwd=REPO_ROOT, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        rc = main(ARGS + ["--methods", "sgbm-rgb", "--out", str(out)])
+        line = _one_error_line(capsys)
+        assert rc == 2 and f"in use by eval.py (pid {holder.pid}" in line
+        assert not (out / FRAMES_FILE).exists()
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+def test_a_malformed_calibration_is_one_line(tmp_path, capsys):
+    from rgbnir_jax.data.sample import write_sample
+
+    write_sample(tmp_path / "seq", frames=1, size=(32, 48), progress=False)
+    with h5py.File(next((tmp_path / "seq").glob("*.hdf5")), "r+") as f:
+        f["calibration"].attrs["mtx_left"] = np.array([1.0, 2.0])  # not 3x3
+    rc = main(ARGS + ["--methods", "sgbm-rgb", "--data", str(tmp_path / "seq"), "--out", str(tmp_path / "out")])
+    line = _one_error_line(capsys)
+    assert rc == 1 and "1 unreadable" in line and "IndexError" in line
