@@ -18,6 +18,7 @@ from absl import flags, logging
 from ml_collections import config_flags
 
 from rgbnir_jax.cli import run_command
+from rgbnir_jax.cli.compile_cache import FLAG_HELP, setup_command_line
 from rgbnir_jax.inference import RandomWeightsWarning
 from rgbnir_jax.training.config import validate
 from rgbnir_jax.training.loop import train
@@ -34,6 +35,7 @@ def _flags(argv: list[str]) -> tuple[flags.FlagValues, dict]:
         "stop": flags.DEFINE_integer("stop_after_steps", 0, "end this invocation after N steps (running again "
                                      "resumes)", flag_values=fv),
         "debug": flags.DEFINE_boolean("debug", False, "show tracebacks of errors", flag_values=fv),
+        "no_cache": flags.DEFINE_boolean("no-compile-cache", False, FLAG_HELP, flag_values=fv),
         "check": flags.DEFINE_boolean("check", False, "load the config with the overrides, check its keys and "
                                       "values (not its data paths) and exit", flag_values=fv),
     }
@@ -70,6 +72,7 @@ def main(argv=None) -> int:
         logging.set_verbosity(logging.WARNING)  # orbax logs every file it writes at INFO
         # a run from scratch draws random weights on purpose (configs that need a checkpoint refuse to start)
         warnings.filterwarnings("ignore", category=RandomWeightsWarning)
+        setup_command_line(not f["no_cache"].value)  # before anything compiles (rgbnir_jax/cli/compile_cache.py)
         train(config, workdir, stop_after_steps=f["stop"].value)
         return 0
 

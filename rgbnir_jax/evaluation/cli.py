@@ -8,6 +8,7 @@ import sys
 import time
 
 from rgbnir_jax.cli import run_command
+from rgbnir_jax.cli.compile_cache import FLAG_HELP, setup_command_line
 from rgbnir_jax.cli.folder_lock import hold_folder
 from rgbnir_jax.data import FORMATS, open_dataset
 
@@ -51,6 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="names or patterns (comma or space separated), default all: " + ", ".join(METHODS))
     p.add_argument("--out", default=str(DEFAULT_OUT), help=f"output folder (default {DEFAULT_OUT})")
     p.add_argument("--debug", action="store_true", help="show tracebacks of errors")
+    p.add_argument("--no-compile-cache", action="store_true", help=FLAG_HELP)
     p.add_argument("--no-demo", action="store_true",
                    help="do not fall back on the committed demo weights (checkpoints/demo/) for missing models")
     p.add_argument("--checkpoints", default=str(checkpoints.DEFAULT_CHECKPOINT_DIR),
@@ -92,6 +94,7 @@ def _open(args):
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    setup_command_line(not args.no_compile_cache)  # before anything compiles (rgbnir_jax/cli/compile_cache.py)
     return run_command("eval.py", lambda: _run(args), debug=args.debug,
                        interrupted=lambda: f"the per-frame results so far are in {args.out}; the same command "
                                            "resumes",
