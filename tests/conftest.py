@@ -8,6 +8,10 @@ XLA's LLVM backend at optimisation level 0 (`TEST_XLA_FLAGS`): the same HLO and 
 (YNNPACK, Eigen) with unoptimised loops between them, compiled in about half the time (the tiny config's train
 step 12.7 -> 4.7 s on 2 cores), and the suite is mostly compilation.  Speed is measured by
 `python -m benchmarks`, never by the tests.
+
+The command lines' persistent compilation cache (`rgbnir_jax/cli/compile_cache.py`) is off in the tests and in
+the processes they start (`RGBNIR_COMPILE_CACHE=0`), so that no test writes into the user's cache folder;
+`tests/test_compile_cache.py` turns it on in a temporary `XDG_CACHE_HOME`.
 """
 
 from __future__ import annotations
@@ -27,6 +31,9 @@ def xla_flags(*extra: str) -> str:
     """XLA_FLAGS for a subprocess a test starts: the tests' flags and `extra` (the caller's XLA_FLAGS dropped)."""
     return " ".join(flag for flag in (*TEST_XLA_FLAGS, *extra) if flag)
 
+
+# Inherited by every subprocess a test starts (tests that want the cache set it back in a temporary folder).
+os.environ["RGBNIR_COMPILE_CACHE"] = "0"
 
 # Read when JAX creates its backend, which no test has done while pytest loads this file.
 os.environ["XLA_FLAGS"] = " ".join((os.environ.get("XLA_FLAGS", ""), *TEST_XLA_FLAGS)).strip()
