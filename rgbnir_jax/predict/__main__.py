@@ -25,6 +25,7 @@ import numpy as np
 from tqdm import tqdm
 
 from rgbnir_jax.cli import run_command
+from rgbnir_jax.cli.compile_cache import FLAG_HELP, setup_command_line
 from rgbnir_jax.cli.folder_lock import hold_folder
 from rgbnir_jax.evaluation.methods import default_max_disparity, sgbm_disparity
 from rgbnir_jax.inference import DEMO_WEIGHTS, load_feature_fusion_model, load_image_fusion_model, load_stereo_model
@@ -50,6 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dtype", default="float32", choices=("float32", "bfloat16"))
     p.add_argument("--out", default="out/predict", help="output folder")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
+    p.add_argument("--no-compile-cache", action="store_true", help=FLAG_HELP)
     return p
 
 
@@ -131,7 +133,8 @@ def _predict(args, first, pairs, total) -> int:
     totals = {"negative": 0, "png16_invalid": 0, "png16_clipped": 0, "ply_dropped": 0}
     pairs = itertools.chain([first], pairs)
     try:
-        for pair in tqdm(pairs, total=total, desc=args.method, unit="pair"):
+        # no bar when stderr is not a terminal (disable=None), and none left behind by an error (leave=False)
+        for pair in tqdm(pairs, total=total, desc=args.method, unit="pair", disable=None, leave=False):
             _CURRENT["pair"] = f"the {pair.rgb_left.shape[0]} x {pair.rgb_left.shape[1]} pair {pair.stem}"
             _, counts = write_outputs(out, pair.stem, np.asarray(predict(pair)), pair.rgb_left, pair.calibration)
             for key, value in counts.items():
@@ -159,6 +162,7 @@ def _memory_hint() -> str:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     _CURRENT.clear()
+    setup_command_line(not args.no_compile_cache)  # before anything compiles (rgbnir_jax/cli/compile_cache.py)
     return run_command("rgbnir-stereo", lambda: run(args), debug=args.debug, memory_hint=_memory_hint)
 
 

@@ -1,0 +1,137 @@
+"""Faults on purpose, `rgbnir-stereo` (issue 28): outputs never overwrite each other (subfolders mirrored,
+a collision is an error before any work), one writer per --out, and what `_disp16.png` loses is counted."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from rgbnir_jax.data import read_pfm, write_pfm, write_png
+from rgbnir_jax.predict import __main__ as cli
+from rgbnir_jax.predict.__main__ import main
+
+from conftest import REPO_ROOT, require_shared
+
+
+def _pair(h=32, w=48, shift=3, seed=0):
+    left = np.random.default_rng(seed).integers(0, 256, (h, w, 3), dtype=np.uint8)
+    return left, np.roll(left, -shift, axis=1)
+
+
+def _error_line(capsys) -> str:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("rgbnir-stereo: error:"), err
+    return err[0]
+
+
+def test_same_names_in_subfolders_are_mirrored(tmp_path, capsys):
+    for i, group in enumerate(("a", "b")):
+        left, right = _pair(seed=i)
+        write_png(tmp_path / "g" / group / "left.png", left)
+        write_png(tmp_path / "g" / group / "right.png", right)
+    out = tmp_path / "out"
+    assert main(["--left", str(tmp_path / "g" / "*" / "left.png"), "--right", str(tmp_path / "g" / "*" / "right.png"),
+                 "--method", "sgbm", "--out", str(out)]) == 0
+    assert "wrote 2 disparity maps" in capsys.readouterr().out
+    assert sorted(p.relative_to(out).as_posix() for p in out.rglob("*.npy")) == ["a/left.npy", "b/left.npy"]
+    assert not np.array_equal(np.load(out / "a" / "left.npy"), np.load(out / "b" / "left.npy"))
+
+
+def test_a_collision_is_an_error_before_any_work(tmp_path, capsys):
+    left, right = _pair()
+    for suffix in (".png", ".jpg"):  # one stem, two files: both would write l/f.*
+        write_png(tmp_path / "l" / "f.png", left) if suffix == ".png" else \
+            __import__("cv2").imwrite(str(tmp_path / "l" / "f.jpg"), left)
+        write_png(tmp_path / "r" / f"f{suffix}.png", right)
+    out = tmp_path / "out"
+    rc = main(["--left", str(tmp_path / "l" / "f.*"), "--right", str(tmp_path / "r" / "*.png"), "--method", "sgbm",
+               "--out", str(out)])
+    assert rc == 2 and "would both write f.*" in _error_line(capsys)
+    assert not out.exists()
+
+
+def test_two_sequences_with_the_same_frame_names(tmp_path, capsys):
+    from rgbnir_jax.data.sample import write_sample
+
+    for seed, name in enumerate(("seq_a", "seq_b")):
+        write_sample(tmp_path / "data" / name, frames=2, size=(32, 48), seed=seed, progress=False)
+    out = tmp_path / "out"
+    assert main(["--sequence", str(tmp_path / "data"), "--method", "sgbm", "--out", str(out)]) == 0
+    assert "wrote 4 disparity maps" in capsys.readouterr().out
+    names = sorted(p.relative_to(out).as_posix() for p in out.rglob("*.npy"))
+    assert names == ["seq_a/000000.npy", "seq_a/000001.npy", "seq_b/000000.npy", "seq_b/000001.npy"]
+
+
+def test_a_sceneflow_root_with_ids_holding_slashes(tmp_path, capsys):
+    from rgbnir_jax.data import read_png
+
+    src = require_shared("data/sceneflow_sampler") / "FlyingThings3D"
+    scene = tmp_path / "sf" / "FlyingThings3D"
+    for side in ("left", "right"):
+        write_png(scene / "RGB_cleanpass" / side / "0006.png",
+                  read_png(src / "RGB_cleanpass" / side / "0006.png")[150:214, 500:596])
+    for folder in ("disparity", "material_index"):
+        (scene / folder).mkdir(parents=True)
+        write_pfm(scene / folder / "0006.pfm", read_pfm(src / folder / "0006.pfm")[150:214, 500:596])
+    out = tmp_path / "out"
+    assert main(["--sequence", str(tmp_path / "sf"), "--method", "sgbm", "--out", str(out)]) == 0
+    assert np.load(out / "FlyingThings3D" / "0006.npy").shape == (64, 96)
+
+
+def test_a_second_writer_on_one_out_exits_2(tmp_path, capsys):
+    left, right = _pair()
+    write_png(tmp_path / "l.png", left)
+    write_png(tmp_path / "r.png", right)
+    out = tmp_path / "out"
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time\n"
+                               "from rgbnir_jax.cli.folder_lock import hold_folder\n"
+                               "with hold_folder(sys.argv[1], 'rgbnir-stereo'):\n"
+                               "    print('held', flush=True); time.sleep(120)", str(out)],
+                              cwd=REPO_ROOT, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        rc = main(["--left", str(tmp_path / "l.png"), "--right", str(tmp_path / "r.png"), "--method", "sgbm",
+                   "--out", str(out)])
+        assert rc == 2 and f"in use by rgbnir-stereo (pid {holder.pid}" in _error_line(capsys)
+        assert not list(out.glob("*.npy"))
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+def test_invalidated_pixels_are_counted(tmp_path, capsys, monkeypatch):
+    left, right = _pair()
+    write_png(tmp_path / "l.png", left)
+    write_png(tmp_path / "r.png", right)
+    raw = np.full(left.shape[:2], 2.5, np.float32)
+    raw[:3, :] = -4.0  # 3 rows of a failed match
+    raw[3, :5] = np.nan
+    raw[4, :2] = 300.0  # beyond uint16 / 256
+    monkeypatch.setattr(cli, "make_predictor", lambda args: lambda pair: raw)
+    out = tmp_path / "out"
+    assert main(["--left", str(tmp_path / "l.png"), "--right", str(tmp_path / "r.png"), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    w = left.shape[1]
+    assert f"{3 * w + 5} pixels negative or NaN written as 0 (invalid) in _disp16.png" in printed
+    assert "2 pixels above 255.99 px clipped" in printed and f"({3 * w} negative)" in printed
+    np.testing.assert_array_equal(np.load(out / "l.npy"), raw)  # the raw values are kept
+
+
+@pytest.mark.parametrize("error, message", [
+    (RuntimeError("RESOURCE_EXHAUSTED: Out of memory while trying to allocate 12000000000 bytes."),
+     "out of memory (could not allocate 12.00 GB); on the 32 x 48 pair l; downscale the inputs"),
+    (OSError(28, "No space left on device"), "the disk is full"),
+])
+def test_out_of_memory_and_a_full_disk_are_one_line(tmp_path, capsys, monkeypatch, error, message):
+    left, right = _pair()
+    write_png(tmp_path / "l.png", left)
+    write_png(tmp_path / "r.png", right)
+
+    def fail(pair):
+        raise error
+    monkeypatch.setattr(cli, "make_predictor", lambda args: fail)
+    rc = main(["--left", str(tmp_path / "l.png"), "--right", str(tmp_path / "r.png"), "--out", str(tmp_path / "o")])
+    assert rc == 2 and message in _error_line(capsys)
