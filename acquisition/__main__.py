@@ -215,6 +215,10 @@ def _names(names: list[str], most: int = 3) -> str:
     return ", ".join(names[:most]) + (f" and {len(names) - most} more" if len(names) > most else "")
 
 
+def _count(n: int, what: str) -> str:
+    return f"{n} {what}{'s' if n != 1 else ''}"
+
+
 def _verify(out: str) -> int:
     """Print what `verify_sequence` found, a line per kind of problem; 0 when the folder is clean, else 1."""
     check = verify_sequence(out)
@@ -225,15 +229,16 @@ def _verify(out: str) -> int:
         print(f"  broken: {name}: {why}")
     if check.orphans or check.partial:
         lost = check.orphans + check.partial
-        print(f"  {len(lost)} frame folders have no HDF5 entry (index lost; not a capture's leftover): "
-              f"{_names(lost)}" + (f" ({len(check.partial)} with incomplete images)" if check.partial else ""))
+        print(f"  {_count(len(lost), 'frame folder')} without an HDF5 entry (index lost; not a capture's "
+              f"leftover): {_names(lost)}" + (f" ({len(check.partial)} with incomplete images)" if check.partial
+                                               else ""))
     if check.leftovers:
         holder = is_locked(out)
-        print(f"  {len(check.leftovers)} working files of a capture: {_names(check.leftovers)}; "
+        print(f"  {_count(len(check.leftovers), 'working file')} of a capture: {_names(check.leftovers)}; "
               + (f"{holder} is writing" if holder else f"`python -m acquisition recover {out}` removes them"))
     if check.unchecked:
-        print(f"  {check.unchecked} datasets carry no checksum (captured before checksums): not checked for "
-              "flipped bytes")
+        print(f"  {_count(check.unchecked, 'dataset')} without a checksum (captured before checksums): not "
+              "checked for flipped bytes")
     return 0 if check.clean else 1
 
 

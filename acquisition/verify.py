@@ -64,30 +64,36 @@ class SequenceSurvey:
     stale_markers: list[str]  # committed frame folders still holding the marker
     unindexed: list[str]
     folders: list[str]  # every visible frame folder
+    hdf5_files: list[str]
 
     def index_problem(self) -> str | None:
         """One line saying which frame folders have lost their index and why, or None when none has."""
         if not self.unindexed and not self.unreadable:
             return None
-        why = [f"{name} cannot be read ({error})" for name, error in sorted(self.unreadable.items())]
-        why += [f"{name} is missing" for name in self.missing_files]
-        if not self.entries and not self.unreadable and not self.missing_files:
-            why.append("there is no HDF5 file")
         n = len(self.unindexed)
         span = f" ({self.unindexed[0]}{' .. ' + self.unindexed[-1] if n > 1 else ''})" if n else ""
-        return (f"{self.root}: {n} frame folder{'s' if n != 1 else ''}{span} have no HDF5 entry"
-                f"{'; ' if why else ''}{'; '.join(why)}; a frame's LiDAR points, timestamps and exposures are "
-                f"kept only in its HDF5 entry, so these frames cannot be rebuilt: restore the HDF5 "
-                f"file{'s' if len(why) != 1 else ''} or move the folders away")
+        why = [f"{n} frame folder{'s' if n != 1 else ''}{span} {'has' if n == 1 else 'have'} no HDF5 entry"] if n \
+            else []
+        why += [f"{name} cannot be read ({error})" for name, error in sorted(self.unreadable.items())]
+        why += [f"{name} is missing" for name in self.missing_files]
+        why += ["there is no HDF5 file"] if not self.hdf5_files else []
+        return (f"{self.root}: {'; '.join(why)}; a frame's LiDAR points, timestamps and exposures are kept only "
+                f"in its HDF5 entry, so these frames cannot be rebuilt: restore the HDF5 file"
+                f"{'' if len(self.unreadable) + len(self.missing_files) == 1 else 's'} or move the folders away")
 
 
 def survey_sequence(root: str | os.PathLike) -> SequenceSurvey:
     """Sort the entries of sequence folder `root` (see module doc); reads the HDF5 files, changes nothing."""
     root = pathlib.Path(root)
-    entries, unreadable, numbers = {}, {}, []
+    # The folders first, then the index: a writer removes a marker only after committing the entry, so a folder
+    # seen without its marker is in the index read afterwards, even while a capture is writing.
+    listed = [(e.name, is_working_file(e.name), _is_frame_folder(e), (e / UNCOMMITTED_MARKER).exists())
+              for e in sorted(root.iterdir())]
+    entries, unreadable, numbers, files = {}, {}, [], []
     for path in sorted(root.glob("*.hdf5")):
         if path.name.startswith("."):
             continue
+        files.append(path.name)
         match = _NUMBERED.match(path.name)
         numbers += [int(match.group(1))] if match else []
         try:
@@ -98,17 +104,17 @@ def survey_sequence(root: str | os.PathLike) -> SequenceSurvey:
             unreadable[path.name] = " ".join(str(error).split())
     missing = [f"{i}.hdf5" for i in range(max(numbers) + 1) if i not in numbers] if numbers else []
     working, uncommitted, stale, unindexed, folders = [], [], [], [], []
-    for entry in sorted(root.iterdir()):
-        if is_working_file(entry.name):
-            working.append(entry.name)
-        elif _is_frame_folder(entry):
-            folders.append(entry.name)
-            marked = (entry / UNCOMMITTED_MARKER).exists()
-            if entry.name in entries:
-                stale += [entry.name] if marked else []
+    for name, working_file, frame_folder, marked in listed:
+        if working_file:
+            working.append(name)
+        elif frame_folder:
+            folders.append(name)
+            if name in entries:
+                stale += [name] if marked else []
             else:
-                (uncommitted if marked else unindexed).append(entry.name)
-    return SequenceSurvey(root, entries, unreadable, missing, working, uncommitted, stale, unindexed, folders)
+                (uncommitted if marked else unindexed).append(name)
+    return SequenceSurvey(root, entries, unreadable, missing, working, uncommitted, stale, unindexed, folders,
+                          files)
 
 
 @dataclasses.dataclass

@@ -74,7 +74,7 @@ def test_a_lost_or_damaged_index_deletes_nothing(tmp_path, capsys, damage):
     assert "cannot be rebuilt" in one_error_line(capsys)
     assert snapshot(out) == before
     assert main(["verify", str(out)]) == 1
-    assert "have no HDF5 entry (index lost" in capsys.readouterr().out
+    assert "without an HDF5 entry (index lost" in capsys.readouterr().out
     for name, data in backup.items():  # restoring the index restores the sequence
         (out / name).write_bytes(data)
     assert main(["recover", str(out)]) == 0 and verify_sequence(out).clean and verify_sequence(out).frames == frames
@@ -86,7 +86,7 @@ def test_a_folder_without_entry_and_marker_is_never_removed(tmp_path, capsys):
     shutil.copytree(out / frames[0], out / "0000000000000000001")  # e.g. a frame whose entry was removed
     capsys.readouterr()
     assert main(["recover", str(out)]) == 2
-    assert "1 frame folder (0000000000000000001) have no HDF5 entry" in one_error_line(capsys)
+    assert "1 frame folder (0000000000000000001) has no HDF5 entry" in one_error_line(capsys)
     assert (out / "0000000000000000001" / "rgb" / "left.png").is_file()
 
 
@@ -131,7 +131,7 @@ def test_a_capture_killed_at_each_commit_step_is_reported_skipped_and_recovered(
         assert [name[:len(want)] for name, want in zip(check.leftovers, leftovers)] == leftovers, check.leftovers
         capsys.readouterr()
         assert main(["verify", str(out)]) == 1
-        assert f"working files of a capture: {check.leftovers[0]}" in capsys.readouterr().out
+        assert f"of a capture: {check.leftovers[0]}" in capsys.readouterr().out
         assert len(ReleasedDataset(out, filter_errors=False)) == frames  # the reader skips the leftovers
         assert main(["recover", str(out)]) == 0 and main(["verify", str(out)]) == 0
         assert verify_sequence(out).frames == check.frames

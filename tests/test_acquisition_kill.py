@@ -40,6 +40,9 @@ def test_sigkill_at_random_moments_leaves_only_complete_frames(tmp_path, capsys)
             assert main(["recover", str(tmp_path)]) == 2
             err = capsys.readouterr().err.strip()
             assert "\n" not in err and f"in use by capture (pid {proc.pid}" in err
+            for _ in range(10):  # verify beside the live capture never takes a frame being committed for lost
+                live = verify_sequence(tmp_path)
+                assert live.ok and not live.orphans, (live.broken, live.partial, live.orphans)
         time.sleep(rng.uniform(0.05, 1.2))
         assert proc.poll() is None, proc.stderr.read().decode()
         proc.send_signal(signal.SIGKILL)

@@ -249,7 +249,8 @@ class ReleasedDataset:
                         raise DataError(f"{h5_path}: calibration has no {key!r}")
                 points = _dataset(group, "lidar/points", h5_path, fid) if "lidar/points" in group \
                     else np.zeros((0, 3))
-                read = lambda key: _dataset(group, key, h5_path, fid, np.float32) if key in group else None  # noqa: E731
+                read = lambda key: (_dataset(group, key, h5_path, fid, np.float32)  # noqa: E731
+                                    if key in group else None)
                 gt = read("disparity/gt")
                 pseudo = self.supervision == "pseudo" and "disparity/bpnet" in group
                 bpnet, occ = (read("disparity/bpnet"), read("disparity/bpnet_occ_map")) if pseudo else (None, None)
