@@ -1,9 +1,11 @@
 """`python -m rgbnir_jax.training.extract WORKDIR OUT`: the trained model of a run as a checkpoint file.
 
 Reads the run's resolved config (`WORKDIR/config.json`) and its latest checkpoint, and writes the model's
-variables with its architecture (`OUT.npz`: the reference's key names; any other name: an orbax directory),
-which `load_stereo_model`, `load_feature_fusion_model` or `load_image_fusion_model` read back with no
-configuration given.  For the image-fusion task that is HSVNet (the frozen RAFT-Stereo is not written).
+variables with its architecture and a digest (`OUT.npz` or `OUT.safetensors`: the reference's key names; a
+name without a suffix: an orbax directory; other suffixes are refused), which `load_stereo_model`,
+`load_feature_fusion_model` or `load_image_fusion_model` read back with no configuration given.  For the
+image-fusion task that is HSVNet (the frozen RAFT-Stereo is not written).  OUT is never a folder or file
+extract did not write (the workdir itself, say); `--overwrite` replaces an earlier extract's output.
 """
 
 from __future__ import annotations
@@ -18,21 +20,32 @@ import ml_collections
 import orbax.checkpoint as ocp
 
 from rgbnir_jax.checkpoint import save_variables
+from rgbnir_jax.checkpoint.saving import check_target
+from rgbnir_jax.cli import run_command
 from rgbnir_jax.training.config import architecture
 
 
-def extract(workdir, out, *, step: int | None = None, half: bool = False) -> pathlib.Path:
-    """Write the model of run `workdir` (its latest checkpoint, or `step`) to `out`; returns `out`."""
+def extract(workdir, out, *, step: int | None = None, half: bool = False, overwrite: bool = False) -> pathlib.Path:
+    """Write the model of run `workdir` (its latest checkpoint, or `step`) to `out`; returns `out`.
+
+    Raises ValueError (nothing written) when `out` names an unknown format or something extract did not write.
+    """
     workdir = pathlib.Path(workdir)
     if not (workdir / "config.json").exists():
         raise FileNotFoundError(f"{workdir}: no config.json (not a train.py workdir?)")
+    check_target(pathlib.Path(out).absolute(), overwrite)  # before the restore: refuse early
     cfg = ml_collections.ConfigDict(json.loads((workdir / "config.json").read_text()))
     manager = ocp.CheckpointManager((workdir / "checkpoints").absolute(), item_names=("state", "data"))
     try:
         step = manager.latest_step() if step is None else step
         if step is None:
             raise FileNotFoundError(f"{workdir / 'checkpoints'}: no checkpoint")
-        state = manager.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore()))["state"]
+        try:
+            state = manager.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore()))["state"]
+        except Exception as err:  # noqa: BLE001 -- a damaged or partial checkpoint folder
+            raise ValueError(f"{workdir / 'checkpoints' / str(step)}: checkpoint step {step} cannot be read "
+                             f"({type(err).__name__}: {' '.join(str(err).split())[:200]}); pick an intact one "
+                             "with --step") from err
     finally:
         manager.close()
     variables = {"params": state["params"], **state.get("model_state", {})}
@@ -41,23 +54,25 @@ def extract(workdir, out, *, step: int | None = None, half: bool = False) -> pat
         kind, config = "image_fusion", None
     else:
         kind, config = cfg.task, dataclasses.asdict(architecture(cfg))
-    return save_variables(out, variables, {"kind": kind, "config": config, "step": int(step)}, half=half)
+    return save_variables(out, variables, {"kind": kind, "config": config, "step": int(step)}, half=half,
+                          overwrite=overwrite)
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m rgbnir_jax.training.extract", description=__doc__.splitlines()[0])
     parser.add_argument("workdir")
-    parser.add_argument("out", help="OUT.npz, or a folder for an orbax checkpoint")
+    parser.add_argument("out", help="OUT.npz, OUT.safetensors, or a new folder name for an orbax checkpoint")
     parser.add_argument("--step", type=int, default=None)
-    parser.add_argument("--half", action="store_true", help="store float16 tensors (.npz only): half the size")
+    parser.add_argument("--half", action="store_true", help="store float16 tensors (.npz, .safetensors): half the size")
+    parser.add_argument("--overwrite", action="store_true", help="replace OUT when an earlier extract wrote it")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
     args = parser.parse_args(argv)
-    try:
-        path = extract(args.workdir, args.out, step=args.step, half=args.half)
-    except (FileNotFoundError, ValueError, KeyError) as error:
-        print(f"extract: error: {error}", file=sys.stderr)
-        return 2
-    print(f"wrote {path}")
-    return 0
+
+    def body() -> int:
+        path = extract(args.workdir, args.out, step=args.step, half=args.half, overwrite=args.overwrite)
+        print(f"wrote {path}")
+        return 0
+    return run_command("extract", body, debug=args.debug)
 
 
 if __name__ == "__main__":

@@ -38,13 +38,18 @@ def _count(tree) -> int:
     return int(sum(np.size(x) for x in jax.tree_util.tree_leaves(tree)))
 
 
+def _latest(ckpt: Checkpointer) -> str:
+    step = ckpt.latest_step()
+    return "no checkpoint was saved before" if step is None else f"the latest good checkpoint is step {step}"
+
+
 def _check_finite(state, metrics, ckpt: Checkpointer) -> None:
     bad = int(jax.device_get(state.bad_step))
     if bad >= 0:
         raise NonFiniteError(
             f"non-finite loss or gradient at step {bad} (last metrics: loss={metrics.get('loss')}, "
             f"grad_norm={metrics.get('grad_norm')}); stopping. No update was applied from that step on and nothing "
-            f"was saved after it; the latest good checkpoint is step {ckpt.latest_step()}. Lower "
+            f"was saved after it; {_latest(ckpt)}. Lower "
             f"config.optim.learning_rate or config.optim.clip_norm, or check the data, then run again.")
 
 

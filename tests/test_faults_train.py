@@ -1,0 +1,159 @@
+"""Faults on purpose, training (issue 28): one run per workdir, resume from the newest intact checkpoint, a full
+disk and a non-finite loss as one line, and `training.extract` never replacing what it did not write."""
+
+from __future__ import annotations
+
+import collections
+import errno
+import json
+import pathlib
+import shutil
+import subprocess
+import sys
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rgbnir_jax.cli import run_command
+from rgbnir_jax.training import checkpointing
+from rgbnir_jax.training.checkpointing import Checkpointer, CheckpointSaveError
+from rgbnir_jax.training.extract import main as extract_main
+
+from conftest import REPO_ROOT
+from train_helpers import tiny_config, tiny_flags
+
+sys.path.insert(0, str(REPO_ROOT))
+import train as train_py  # noqa: E402 -- the script's main, run in this process
+
+
+def _state(seed: int) -> dict:
+    return {"w": jnp.asarray(np.random.default_rng(seed).standard_normal((64, 64)), jnp.float32)}
+
+
+def _lines(text: str) -> list[str]:
+    return [line for line in text.strip().splitlines() if line.strip()]
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory):
+    """A finished 4-step tiny run (checkpoints at steps 2 and 4)."""
+    from rgbnir_jax.training.loop import train
+
+    path = tmp_path_factory.mktemp("run") / "work"
+    train(tiny_config(), path)
+    return path
+
+
+def _tree(folder: pathlib.Path) -> dict[str, bytes]:
+    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*"))
+            if p.is_file() and p.name != ".rgbnir.lock"}
+
+
+def test_resume_from_the_newest_intact_checkpoint(tmp_path):
+    ckpt = Checkpointer(tmp_path / "checkpoints")
+    for step in (2, 4):
+        ckpt.save(step, _state(step), {"step": step})
+    ckpt.close()
+    shard = max((p for p in (tmp_path / "checkpoints" / "4").rglob("*") if p.is_file()), key=lambda p: p.stat().st_size)
+    shard.write_bytes(shard.read_bytes()[: shard.stat().st_size // 2])  # a truncated latest checkpoint
+    ckpt = Checkpointer(tmp_path / "checkpoints")
+    restored = ckpt.restore_newest_intact(checkpointing.abstract_like(_state(0)))
+    assert restored.step == 2 and list(restored.damaged) == [4] and restored.data_state == {"step": 2}
+    np.testing.assert_array_equal(restored.state["w"], _state(2)["w"])
+    assert (tmp_path / "checkpoints.damaged" / "4").is_dir()  # kept, not deleted
+    ckpt.save(4, _state(5), {"step": 4})  # the step can be saved again
+    ckpt.close()
+
+
+def test_no_restorable_checkpoint_moves_nothing(tmp_path):
+    ckpt = Checkpointer(tmp_path / "checkpoints")
+    ckpt.save(2, _state(2), {})
+    with pytest.raises(ValueError, match="no checkpoint .* can be restored"):
+        ckpt.restore_newest_intact(checkpointing.abstract_like({"other": jnp.zeros((3,))}))  # another config
+    ckpt.close()
+    assert (tmp_path / "checkpoints" / "2").is_dir() and not (tmp_path / "checkpoints.damaged").exists()
+
+
+Usage = collections.namedtuple("Usage", "total used free")
+
+
+def test_a_full_disk_is_one_line(tmp_path, monkeypatch, capsys):
+    ckpt = Checkpointer(tmp_path / "checkpoints")
+    ckpt.save(2, _state(2), {})
+    monkeypatch.setattr(checkpointing.shutil, "disk_usage", lambda path: Usage(10 ** 9, 10 ** 9, 1000))
+    rc = run_command("train.py", lambda: ckpt.save(4, _state(4), {}), debug=False)
+    err = _lines(capsys.readouterr().err)
+    assert rc == 2 and len(err) == 1 and "the disk is full" in err[0] and "latest intact checkpoint is step 2" in err[0]
+    monkeypatch.undo()
+
+    def enospc(*args, **kwargs):  # the disk fills while orbax writes: its own error wraps the OSError
+        raise ValueError("writing failed") from OSError(errno.ENOSPC, "No space left on device")
+    monkeypatch.setattr(ckpt.manager, "save", enospc)
+    with pytest.raises(CheckpointSaveError, match="saving checkpoint step 6 .* No space left on device") as info:
+        ckpt.save(6, _state(6), {})
+    assert info.value.errno == errno.ENOSPC
+    ckpt.close()
+
+
+def test_a_second_run_on_one_workdir_exits_2(tmp_path, capsys):
+    work = tmp_path / "work"
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time\n"
+                               "from rgbnir_jax.cli.folder_lock import hold_folder\n"
+                               "with hold_folder(sys.argv[1], 'train.py'):\n"
+                               "    print('held', flush=True); time.sleep(120)", str(work)],
+                              cwd=REPO_ROOT, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        rc = train_py.main(["train.py", "--config", str(REPO_ROOT / "configs/tiny.py"), "--workdir", str(work),
+                            *tiny_flags()])
+        err = _lines(capsys.readouterr().err)
+        assert rc == 2 and len(err) == 1 and f"in use by train.py (pid {holder.pid}" in err[0], err
+        assert sorted(p.name for p in work.iterdir()) == [".rgbnir.lock"]  # nothing written
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+def test_a_non_finite_loss_is_one_line(tmp_path, capsys):
+    rc = train_py.main(["train.py", "--config", str(REPO_ROOT / "configs/tiny.py"), "--workdir", str(tmp_path / "w"),
+                        *tiny_flags(num_steps=3, checkpoint_every=3), "--config.optim.learning_rate=1e30"])
+    err = _lines(capsys.readouterr().err)  # the progress notes ("compiling ...") come before the error
+    assert rc == 2 and not any("Traceback" in line for line in err), err
+    assert [line for line in err if line.startswith("train.py:")] == err[-1:]
+    assert err[-1].startswith("train.py: error: non-finite loss or gradient at step 1"), err
+    assert not (tmp_path / "w" / "checkpoints" / "3").exists()
+
+
+def test_extract_replaces_only_its_own_output(workdir, tmp_path, capsys):
+    before = _tree(workdir)
+    assert extract_main([str(workdir), str(workdir)]) == 2  # the workdir itself
+    assert "did not write; refusing" in capsys.readouterr().err
+    assert _tree(workdir) == before
+    out = tmp_path / "model.npz"
+    assert extract_main([str(workdir), str(out)]) == 0
+    assert extract_main([str(workdir), str(out)]) == 2
+    assert "--overwrite" in capsys.readouterr().err
+    assert extract_main([str(workdir), str(out), "--overwrite"]) == 0
+    assert extract_main([str(workdir), str(tmp_path / "model.pth")]) == 2
+    assert "cannot tell the format" in capsys.readouterr().err
+
+
+def test_a_workdir_or_a_damaged_run_as_a_model_is_one_line(workdir, tmp_path, capsys):
+    from rgbnir_jax.data import write_png
+    from rgbnir_jax.predict.__main__ import main as predict_main
+
+    image = np.random.default_rng(0).integers(0, 256, (32, 32, 3), dtype=np.uint8)
+    write_png(tmp_path / "l.png", image)
+    rc = predict_main(["--left", str(tmp_path / "l.png"), "--right", str(tmp_path / "l.png"), "--model",
+                       str(workdir), "--out", str(tmp_path / "o")])
+    err = _lines(capsys.readouterr().err)
+    assert rc == 2 and len(err) == 1 and "train.py workdir" in err[0] and "training.extract" in err[0]
+    damaged = tmp_path / "damaged"
+    shutil.copytree(workdir, damaged)
+    shard = max((p for p in (damaged / "checkpoints" / "4").rglob("*") if p.is_file()), key=lambda p: p.stat().st_size)
+    shard.unlink()
+    assert extract_main([str(damaged), str(tmp_path / "m.npz")]) == 2
+    err = _lines(capsys.readouterr().err)
+    assert len(err) == 1 and "checkpoint step 4 cannot be read" in err[0] and "--step" in err[0], err
+    assert json.loads((damaged / "config.json").read_text())  # the run is left as it was
