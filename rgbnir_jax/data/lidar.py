@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Callable
 import numpy as np
 
 if TYPE_CHECKING:
-    from scipy.spatial import cKDTree  # imported where used: scipy.spatial adds 27 MB to every trainer process
+    from scipy.spatial import cKDTree  # imported where used: scipy.spatial is large, and only the LiDAR tools need it
 
 __all__ = [
     "DEFAULT_LIDAR_TO_LEFT_MM", "JAI_TRANSFORM_LEFT_MM", "load_lidar_to_camera", "project_lidar",

@@ -35,9 +35,10 @@ def _summary_writer(logdir: pathlib.Path):
     """tensorboardX's `SummaryWriter` for `logdir`, imported without torch.
 
     tensorboardX's writer module imports torch whenever torch is installed (the `.[torch]` extra), only to
-    accept torch tensors, which this logger never passes: that cost every training process 2 s and 0.22 GB of
-    resident memory (measured: 176 -> 398 MB).  While tensorboardX is imported, `sys.modules["torch"] = None`
-    makes that `import torch` fail as if torch were absent; a torch imported before or after is untouched."""
+    accept torch tensors, which this logger never passes: importing torch slows every training process's start
+    and enlarges its resident memory (docs/performance.md).  While tensorboardX is imported,
+    `sys.modules["torch"] = None` makes that `import torch` fail as if torch were absent; a torch imported before
+    or after is untouched."""
     block = "torch" not in sys.modules
     if block:
         sys.modules["torch"] = None

@@ -1,25 +1,22 @@
 """Keep the train step's peak resident set small: compiler options, and a clean heap before the first step.
 
-XLA's compilation of the train step allocates several hundred MiB on the C heap (0.8 GiB for the
-feature-fusion step) and frees it when done, but glibc keeps the freed pages in its arenas: they stay in the
-process's resident set, and the step's own buffers (4.7 GiB at 320 x 720, 12 iterations) are then allocated
-on top of them.  `malloc_trim(0)` returns the free pages, so the peak resident set becomes the step's working
-set rather than compilation leftovers plus the working set (measured: 160 x 352 / 4 iterations, peak RSS 2.2
--> 1.65 GiB).  A no-op where the C library is not glibc.  `compile_step` compiles ahead of the first step
-and trims before running it, so the compiler's leftovers and the step's buffers never add up; it also drops
-JAX's tracing caches (the traced and lowered step, the parameter initialisation's programs: 0.09 GB).
+XLA's compilation of the train step allocates several hundred MiB on the C heap and frees it when done, but
+glibc keeps the freed pages in its arenas: they stay in the process's resident set, and the step's own buffers
+are then allocated on top of them.  `malloc_trim(0)` returns the free pages, so the peak resident set becomes
+the step's working set rather than compilation leftovers plus the working set.  A no-op where the C library is
+not glibc.  `compile_step` compiles ahead of the first step (saying so on stderr) and trims before running it,
+so the compiler's leftovers and the step's buffers never add up; it also drops JAX's tracing caches (the traced
+and lowered step, the parameter initialisation's programs).
 
-`TRAIN_STEP_CPU_OPTIONS`, XLA CPU options for the train step alone (measured on the feature-fusion step,
-160 x 352, 4 iterations, bfloat16, 2-core Xeon, interleaved runs):
+`TRAIN_STEP_CPU_OPTIONS`, XLA CPU options for the train step alone:
 
   xla_cpu_use_fusion_emitters=False   XLA's classic elemental emitters instead of its newer MLIR fusion
-                                      emitters: compilation's peak 2.1 -> 1.1 GB, the step as fast (2.11 vs
-                                      2.14 s; float32 3.86 vs 3.73 s).
+                                      emitters: compilation's peak memory about halves, the step as fast.
   xla_cpu_scheduler_type=1            the memory-optimised instruction order (CPU_SCHEDULER_TYPE_MEMORY_
-                                      OPTIMIZED): the step's temporaries 0.457 -> 0.345 GB, as fast.
+                                      OPTIMIZED): fewer temporaries, as fast.
 
-The inference programs keep XLA's defaults: with these options the float32 feature-fusion inference at
-544 x 736 was 1.14x slower.
+The inference programs keep XLA's defaults: these options slow them down.  Measurements: docs/performance.md
+("Training memory").
 """
 
 from __future__ import annotations
@@ -31,6 +28,8 @@ import sys
 from typing import Any, Callable
 
 import jax
+
+from rgbnir_jax.cli.compile_cache import announce_compile
 
 __all__ = ["TRAIN_STEP_CPU_OPTIONS", "compile_step", "release_free_heap", "train_step_compiler_options"]
 
@@ -68,7 +67,8 @@ def compile_step(step_fn: Callable, *args: Any) -> Callable:
     """`step_fn` (jitted) compiled for these arguments' shapes and shardings, with the compiler's freed heap
     returned to the OS and JAX's tracing caches dropped before anything runs.  The returned executable takes
     arguments of exactly these shapes (the trainer's batches all have them: fixed crop, whole batches)."""
-    compiled = step_fn.lower(*args).compile()
+    with announce_compile("the train step"):  # the first step's wait, said (or loaded from the cache)
+        compiled = step_fn.lower(*args).compile()
     jax.clear_caches()
     release_free_heap()
     return compiled

@@ -1,0 +1,115 @@
+"""The command lines' persistent compilation cache (`rgbnir_jax/cli/compile_cache.py`): where it lives, how it
+is turned off, and a command run twice in a temporary `XDG_CACHE_HOME` that loads its programs the second time.
+
+The rest of the suite runs with the cache off (`RGBNIR_COMPILE_CACHE=0`, `conftest.py`)."""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import subprocess
+import sys
+import warnings
+
+import jax
+import numpy as np
+import pytest
+
+import rgbnir_jax
+from conftest import xla_flags
+from rgbnir_jax.cli import compile_cache
+from rgbnir_jax.data import write_png
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+TINY = rgbnir_jax.RAFTStereoConfig(hidden_dims=(16, 16, 16), n_downsample=3, n_gru_layers=1, corr_levels=2,
+                                   corr_radius=2, shared_backbone=True, valid_iters=2)
+
+# `rgbnir-stereo ARGS` in a process that counts its compilations (JAX's monitoring events) and prints them.
+RUNNER = """
+import json, sys
+import jax.monitoring
+seen = {"compile_s": 0.0, "hits": 0, "misses": 0}
+def on_duration(event, seconds, **kwargs):
+    if event == "/jax/core/compile/backend_compile_duration":
+        seen["compile_s"] += seconds
+def on_event(event, **kwargs):
+    if event.startswith("/jax/compilation_cache/cache_"):
+        seen[event.rsplit("_", 1)[1]] += 1
+jax.monitoring.register_event_duration_secs_listener(on_duration)
+jax.monitoring.register_event_listener(on_event)
+from rgbnir_jax.predict.__main__ import main
+rc = main(sys.argv[1:])
+print("COUNTS " + json.dumps(seen))
+sys.exit(rc)
+"""
+
+
+def test_the_folder_follows_xdg_cache_home(monkeypatch, tmp_path):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    assert compile_cache.cache_dir() == tmp_path / "rgbnir-jax" / "xla"
+    monkeypatch.delenv("XDG_CACHE_HOME")
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    assert compile_cache.cache_dir() == tmp_path / "home" / ".cache" / "rgbnir-jax" / "xla"
+
+
+def test_off_by_flag_or_environment(monkeypatch, tmp_path):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    assert compile_cache.enable_compile_cache(False) is None
+    for off in ("0", "false", "off"):
+        monkeypatch.setenv(compile_cache.CACHE_ENV, off)
+        assert compile_cache.enable_compile_cache(True) is None
+    assert not (tmp_path / "rgbnir-jax").exists()
+    assert jax.config.jax_compilation_cache_dir != str(compile_cache.cache_dir())
+
+
+def test_announce_compile_names_the_work(capsys):
+    with compile_cache.announce_compile("a tiny program"):
+        jax.jit(lambda x: x * 2 + 1)(np.arange(3.0)).block_until_ready()
+    err = capsys.readouterr().err.splitlines()
+    assert err[0] == "compiling a tiny program ..." and err[-1].startswith("compiled in ")
+
+
+def _run(args: list[str], env: dict, cwd: pathlib.Path) -> dict:
+    proc = subprocess.run([sys.executable, "-c", RUNNER, *args], env=env, cwd=cwd, capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    line = next(line for line in proc.stdout.splitlines() if line.startswith("COUNTS "))
+    return json.loads(line[len("COUNTS "):])
+
+
+def test_a_second_run_loads_its_programs_from_the_cache(tmp_path):
+    weights = tmp_path / "tiny.npz"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # random weights on purpose
+        rgbnir_jax.load_stereo_model(None, TINY).save(weights)
+    left = np.random.default_rng(0).integers(0, 256, (40, 64, 3), dtype=np.uint8)
+    write_png(tmp_path / "left.png", left)
+    write_png(tmp_path / "right.png", np.roll(left, -4, axis=1))
+    env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_COMPILATION_CACHE")}
+    env.update(XDG_CACHE_HOME=str(tmp_path / "cache"), PYTHONPATH=str(REPO), JAX_PLATFORMS="cpu",
+               XLA_FLAGS=xla_flags())
+    env[compile_cache.CACHE_ENV] = "1"
+    folder = tmp_path / "cache" / "rgbnir-jax" / "xla"
+    outputs = []
+    runs = []
+    for run in ("first", "second"):
+        out = tmp_path / run
+        runs.append(_run(["--left", "left.png", "--right", "right.png", "--model", str(weights), "--iters", "2",
+                          "--out", str(out)], env, tmp_path))
+        outputs.append(np.load(out / "left.npy"))
+        if run == "first":
+            entries = sorted(p.name for p in folder.iterdir())
+            assert entries, "the first run wrote nothing into the cache"
+    first, second = runs
+    assert first["misses"] > 0 and first["hits"] == 0, first
+    # every program the first run kept is loaded (faster ones than compile_cache.MIN_COMPILE_TIME_S are not kept)
+    assert second["hits"] >= len(entries), (entries, second)
+    assert second["compile_s"] < first["compile_s"] / 2, (first, second)
+    np.testing.assert_array_equal(outputs[0], outputs[1])  # the cached program computes the same
+
+    # turned off: nothing read or written
+    off = _run(["--left", "left.png", "--right", "right.png", "--model", str(weights), "--iters", "2",
+                "--out", str(tmp_path / "off"), "--no-compile-cache"], env, tmp_path)
+    assert off["hits"] == off["misses"] == 0, off
+    assert sorted(p.name for p in folder.iterdir()) == entries
