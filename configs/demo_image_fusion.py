@@ -5,7 +5,7 @@ too (no pretrained HSVNet encoder exists here), learning rate 1e-3, float32, bat
 
     python train.py --config configs/demo_image_fusion.py --workdir out/demo_image_fusion \
         --config.image_fusion.stereo_checkpoint=checkpoints/demo/raft_stereo.npz
-    python -m rgbnir_jax.training.extract out/demo_image_fusion checkpoints/demo/image_fusion.npz --half
+    python -m rgbnir_jax.training.extract out/demo_image_fusion checkpoints/demo/image_fusion.npz --half --overwrite
 """
 
 from rgbnir_jax.training.config import base_config, procedural_source

@@ -3,7 +3,7 @@ Not the paper's weights (those come from RAFT-Stereo's and the authors' releases
 everywhere, so that `python eval.py` and `rgbnir-stereo` show learned methods out of the box.
 
     python train.py --config configs/demo_raft_stereo.py --workdir out/demo_raft_stereo
-    python -m rgbnir_jax.training.extract out/demo_raft_stereo checkpoints/demo/raft_stereo.npz --half
+    python -m rgbnir_jax.training.extract out/demo_raft_stereo checkpoints/demo/raft_stereo.npz --half --overwrite
 
 The feature-fusion demo starts from it, so it has its own feature encoder (no shared backbone).
 """
