@@ -5,7 +5,7 @@ barely moves in 300 steps), float32, batch 4, 40 x 72 crops, no real LiDAR frame
 
     python train.py --config configs/demo_feature_fusion.py --workdir out/demo_feature_fusion \
         --config.init_checkpoint=checkpoints/demo/raft_stereo.npz
-    python -m rgbnir_jax.training.extract out/demo_feature_fusion checkpoints/demo/feature_fusion.npz --half
+    python -m rgbnir_jax.training.extract out/demo_feature_fusion checkpoints/demo/feature_fusion.npz --half --overwrite
 """
 
 from rgbnir_jax.training.config import base_config, procedural_source
