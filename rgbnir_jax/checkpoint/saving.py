@@ -22,6 +22,9 @@ import shutil
 from typing import Any, Iterator, Mapping
 
 import numpy as np
+import orbax.checkpoint as ocp
+import safetensors
+import safetensors.numpy
 
 from rgbnir_jax.checkpoint.convert import variables_to_state_dict
 from rgbnir_jax.checkpoint.digest import DIGEST_KEY, tensor_digest
@@ -53,9 +56,7 @@ def stored_metadata(path: pathlib.Path) -> dict | None:
             with np.load(path, allow_pickle=False) as data:
                 return json.loads(str(data[NPZ_META])) if NPZ_META in data.files else None
         if path.suffix.lower() == ".safetensors":
-            from safetensors import safe_open
-
-            with safe_open(str(path), "np") as f:
+            with safetensors.safe_open(str(path), "np") as f:
                 text = (f.metadata() or {}).get(SAFETENSORS_META)
             return json.loads(text) if text else None
     except Exception:  # noqa: BLE001 -- unreadable, truncated, not ours: not one of our outputs
@@ -132,13 +133,9 @@ def save_variables(path: str | os.PathLike, variables: Any, metadata: Mapping[st
             with open(tmp, "wb") as f:
                 np.savez_compressed(f, **{NPZ_META: np.array(meta)}, **tensors)
         elif fmt == "safetensors":
-            import safetensors.numpy
-
             safetensors.numpy.save_file({k: np.ascontiguousarray(v) for k, v in tensors.items()}, str(tmp),
                                         metadata={SAFETENSORS_META: meta})
         else:
-            import orbax.checkpoint as ocp
-
             with ocp.StandardCheckpointer() as checkpointer:
                 checkpointer.save(tmp, variables)
             (tmp / META_FILE).write_text(meta)

@@ -14,6 +14,8 @@ import pathlib
 from typing import Any, Mapping
 
 import numpy as np
+import orbax.checkpoint as ocp
+import safetensors.numpy
 
 from rgbnir_jax.checkpoint.convert import variables_to_state_dict
 from rgbnir_jax.checkpoint.digest import check_tensor_digest
@@ -70,8 +72,6 @@ def _read_npz(path: pathlib.Path) -> dict[str, np.ndarray]:
 
 
 def _read_safetensors(path: pathlib.Path) -> dict[str, np.ndarray]:
-    import safetensors.numpy
-
     try:
         return safetensors.numpy.load_file(str(path))
     except Exception as err:  # noqa: BLE001 -- SafetensorError and friends
@@ -80,8 +80,6 @@ def _read_safetensors(path: pathlib.Path) -> dict[str, np.ndarray]:
 
 
 def _restore_raw(path: pathlib.Path) -> Any:
-    import orbax.checkpoint as ocp
-
     if (path / "config.json").is_file() and (path / "checkpoints").is_dir():
         raise UnreadableCheckpointError(
             f"{path} is a train.py workdir, not a model checkpoint; write its model with `python -m "
