@@ -98,8 +98,9 @@ def test_a_known_shift_is_recovered_sooner_from_the_init(model):
     warm = np.asarray(model.predictions(left, right, 3, init=np.full((1, 64, 96), 8.0)))
     error = lambda p: np.abs(p - 8.0).mean(axis=(1, 2, 3))
     assert np.all(error(warm) < error(cold)), (error(warm), error(cold))
-    # starting from the cold start's own answer, the first iteration is already nearer that answer
-    final = cold[-1]
+    # starting from the cold start's own answer, the first iteration is already nearer that answer (a raw
+    # answer can be negative where matching failed; init must not be, so it is clipped as the README says)
+    final = np.maximum(cold[-1], 0)
     again = np.asarray(model.predictions(left, right, 3, init=final))
     assert np.abs(again[0] - final).mean() < np.abs(cold[0] - final).mean()
 
@@ -120,7 +121,7 @@ def test_feature_fusion_warm_start():
 def test_bad_init_is_refused_naming_it(model):
     left, right = shifted_pair()
     for bad in (np.zeros((1, 64, 95)), np.zeros((2, 64, 96)), np.full((1, 64, 96), np.nan), "zero",
-                np.zeros((1, 64, 96), bool)):
+                np.zeros((1, 64, 96), bool), np.full((1, 64, 96), -50.0)):
         with pytest.raises(ValueError, match="init"):
             model.disparity(left, right, 2, init=bad)
 
