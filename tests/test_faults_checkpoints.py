@@ -70,13 +70,18 @@ def test_saving_into_a_foreign_folder_or_file_destroys_nothing(model, tmp_path):
     (workdir / "config.json").write_text("{}")
     before = _tree(workdir)
     for overwrite in (False, True):
-        with pytest.raises(ValueError, match="did not write; refusing"):
+        with pytest.raises(ValueError, match="did not write .*refusing"):
             model.save(workdir, overwrite=overwrite)
         assert _tree(workdir) == before
     (tmp_path / "notes.npz").write_bytes(b"a user's own file")
     with pytest.raises(ValueError, match="did not write"):
         model.save(tmp_path / "notes.npz", overwrite=True)
     assert (tmp_path / "notes.npz").read_bytes() == b"a user's own file"
+    model.save(tmp_path / "saved")
+    (tmp_path / "saved" / "notes.txt").write_text("a user's note beside a saved model")
+    with pytest.raises(ValueError, match="holds files it did not write"):
+        model.save(tmp_path / "saved", overwrite=True)
+    assert (tmp_path / "saved" / "notes.txt").exists()
     (tmp_path / "empty").mkdir()
     model.save(tmp_path / "empty")  # an empty folder holds nothing to lose
     assert (tmp_path / "empty" / "rgbnir_meta.json").exists()

@@ -128,7 +128,7 @@ def test_a_non_finite_loss_is_one_line(tmp_path, capsys):
 def test_extract_replaces_only_its_own_output(workdir, tmp_path, capsys):
     before = _tree(workdir)
     assert extract_main([str(workdir), str(workdir)]) == 2  # the workdir itself
-    assert "did not write; refusing" in capsys.readouterr().err
+    assert "did not write" in capsys.readouterr().err
     assert _tree(workdir) == before
     out = tmp_path / "model.npz"
     assert extract_main([str(workdir), str(out)]) == 0

@@ -64,10 +64,31 @@ def stored_metadata(path: pathlib.Path) -> dict | None:
     return None
 
 
+ORBAX_ENTRIES = ("d", "manifest.ocdbt", "commit_success.txt", "array_metadatas")  # besides _* and ocdbt.*
+
+
+def _written_by_save(folder: pathlib.Path, meta: dict) -> bool:
+    """Every entry of an orbax folder is one the save wrote (listed in its metadata, or orbax's own names for
+    folders saved before the list was kept): a file a user added there makes it not replaceable."""
+    listed = meta.get("files")
+    for entry in folder.iterdir():
+        if entry.name == META_FILE:
+            continue
+        if listed is not None:
+            if entry.name not in listed:
+                return False
+        elif not (entry.name.startswith(("_", "ocdbt.")) or entry.name in ORBAX_ENTRIES):
+            return False
+    return True
+
+
 def is_own_output(path: pathlib.Path) -> bool:
-    """Whether `path` is a checkpoint `save_variables` wrote (its metadata names the model kind)."""
+    """Whether `path` is a checkpoint `save_variables` wrote (its metadata names the model kind) and, for a
+    folder, holds nothing else."""
     meta = stored_metadata(path)
-    return isinstance(meta, dict) and "kind" in meta
+    if not (isinstance(meta, dict) and "kind" in meta):
+        return False
+    return _written_by_save(path, meta) if path.is_dir() else True
 
 
 def check_target(path: pathlib.Path, overwrite: bool) -> None:
@@ -83,8 +104,8 @@ def check_target(path: pathlib.Path, overwrite: bool) -> None:
         raise ValueError(f"{path} is a file; an orbax checkpoint is a folder: choose another name")
     if not is_own_output(path):
         what = "a non-empty folder" if path.is_dir() else "a file"
-        raise ValueError(f"{path} is {what} this project's save did not write; refusing to replace it "
-                         "(choose a new name or an empty folder)")
+        raise ValueError(f"{path} is {what} this project's save did not write (or holds files it did not "
+                         "write); refusing to replace it (choose a new name or an empty folder)")
     if not overwrite:
         raise ValueError(f"{path} already holds a saved checkpoint; pass overwrite=True (--overwrite) to "
                          "replace it")
@@ -138,5 +159,6 @@ def save_variables(path: str | os.PathLike, variables: Any, metadata: Mapping[st
         else:
             with ocp.StandardCheckpointer() as checkpointer:
                 checkpointer.save(tmp, variables)
-            (tmp / META_FILE).write_text(meta)
+            files = sorted(entry.name for entry in tmp.iterdir())
+            (tmp / META_FILE).write_text(json.dumps({**json.loads(meta), "files": files}))
     return path
