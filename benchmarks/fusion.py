@@ -1,9 +1,9 @@
 """Benchmarks of the paper's RGB-NIR models: feature-fusion stereo and HSVNet image fusion.
 
-Reference times are the authors' PyTorch release on the project's reference machine (issue 3): 22.9 s for
-the feature fusion at 544 x 736 (12 iterations, schedule fusion, nir: 24 GRU updates) and 8.7 s for the
-image fusion of a stereo pair (batch 2) at 544 x 736.  Weights are freshly initialised (timing does not
-depend on their values).  `quick=True` uses tiny sizes to check that the cases run.
+Reference times (`FEATURE_REFERENCE_S`, `IMAGE_REFERENCE_S`) are the authors' PyTorch release's on the
+project's reference machine (docs/performance.md): the feature fusion at 544 x 736 (12 iterations, schedule
+fusion, nir: 24 GRU updates) and the image fusion of a stereo pair (batch 2).  Weights are freshly initialised
+(timing does not depend on their values).  `quick=True` uses tiny sizes to check that the cases run.
 """
 
 from __future__ import annotations

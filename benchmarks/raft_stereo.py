@@ -1,7 +1,7 @@
 """RAFT-Stereo benchmarks: standard (32 iterations) and realtime (7) at 544 x 736, float32 and bfloat16.
 
-The reference time is the official PyTorch code on this project's 2-core machine kind: about 22.5 s for
-the standard configuration with 32 iterations at 544 x 736 (issue 2).  Weights are freshly initialised
+The reference time (`STANDARD_REFERENCE_S`) is the official PyTorch code's on this project's 2-core machine kind
+for the standard configuration (docs/performance.md).  Weights are freshly initialised
 (timing does not depend on their values).  `quick=True` uses a tiny size to check that the cases run.
 """
 

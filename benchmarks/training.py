@@ -1,97 +1,17 @@
 """Training benchmarks: jitted train steps built the way `training/loop.py` builds them.
 
-Cases.  `configs/feature_fusion.py` gives the main task (bAFF fusion, schedule fusion,nir, hidden 128x3,
-n_downsample 2, 3 GRU levels), the optimiser with its frozen parts (`fnet/`, `update_block/`, so only the
-fusion, `conv_pyramid`, `cnet` and `context_zqr_convs` train) and the state donated to the step; the loss is
-the one the release's step takes (the dense sequence loss alone: the recipe's LiDAR and photometric terms
-are off).  Batch 1, fresh weights (no checkpoint), a synthetic batch: random RGB / NIR pairs, a random dense
-disparity, all valid.  Two sizes: 160 x 352 with 4 iterations and 320 x 720 with 12 (24 GRU updates, every
-one upsampled into the loss; the recipe itself trains with 7), each as full `train_step` rows in float32 and
-in bfloat16 (the recipe's dtype: bfloat16 compute, float32 parameters, optimiser and losses) and a float32
-`forward` row (the loss alone, no gradient).  Also the RAFT-Stereo fine-tuning step (`configs/raft_stereo.py`)
-and the image-fusion step (`configs/image_fusion.py`, HSVNet through a frozen RAFT-Stereo) at 160 x 352,
-4 iterations, in both dtypes.  `quick=True`: 64 x 96 and 2 iterations.  With `RGBNIR_RELEASE_SRC` set to a
-clone of the authors' release, a `release_train_step_*` row (`benchmarks.release`) runs before ours;
-with `RGBNIR_RAFT_STEREO_SRC` too (a princeton-vl/RAFT-Stereo clone), the fine-tuning and image-fusion rows
-get theirs.
+Cases: the feature-fusion step of `configs/feature_fusion.py` (frozen `fnet/` and `update_block/`, the loss
+the release's step takes: the dense sequence loss alone) at 160 x 352 / 4 iterations and 320 x 720 / 12, as
+`train_step` rows in float32 and in bfloat16 (the recipe's dtype) and a float32 `forward` row (the loss alone);
+the RAFT-Stereo fine-tuning step (`configs/raft_stereo.py`) and the image-fusion step (`configs/image_fusion.py`)
+at 160 x 352 / 4 in both dtypes.  Batch 1, fresh weights, a synthetic batch; `quick=True`: 64 x 96 and 2
+iterations.  With `RGBNIR_RELEASE_SRC` (a clone of the authors' release) and `RGBNIR_RAFT_STEREO_SRC` (of
+princeton-vl/RAFT-Stereo) the references' steps (`benchmarks/release.py`) run before ours, back to back.
 
-The state is donated, so the timed callable keeps it: each call feeds the state the previous call returned
-(`_Stepper`); compilation goes through `lower(...).compile()` as `run_case` expects, so it is timed apart,
-and runs as the trainer's does (`training/memory.compile_step`: the freed heap handed back and JAX's tracing
-caches dropped before the first step).  XLA's
-cost analysis counts the refinement loop's body once, so GFLOP/s is a lower bound.
-
-Where the time goes (issue 11; jax.profiler traces, per-HLO-op times summed over both threads and mapped to
-model paths through the ops' metadata; 2-core Intel Xeon (Sapphire Rapids, AVX-512 + AMX), XLA CPU with
-YNNPACK):
-
-  float32, before `rgbnir_jax.models.conv_vjp` (160 x 352 / 4 iterations, 7.5 s a step): 56 % the refinement
-    loop's input-gradient convolutions, which JAX writes as transposed convolutions that XLA runs on its
-    generic Eigen path inside a scan (3-8x the forward's cost).
-  float32 now (160 x 352 / 4, 2.9 s): 35 % the encoders' forward (the frozen `fnet` at full resolution,
-    batch 4, ~25 %), 26 % the loop's backward (gru08 input gradients 9 %), 23 % the loop's forward (gru08
-    8.5 %), 10 % the top-level backward; XLA's float32 convolutions run at ~200 GFLOP/s where PyTorch's
-    oneDNN reaches ~300, the whole gap to the release.
-  bfloat16 now (320 x 720 / 4 iterations, 11.0 s): 38 % the encoders' forward (the frozen `fnet` 3.8 s, of
-    which its full-resolution 64-channel layer1 1.7 s: XLA's float32 convolution, faster there than any
-    bfloat16 kernel), 32 % the loop (gru08 13 %, flow and mask heads 7 %, convex upsampling's backward 2 %),
-    9 % the top-level backward, 19 % unnamed elementwise and loop bookkeeping (the fusion's adaptive pooling
-    ~2 %).  Fixed on the way: XLA's CPU backend stacked every bfloat16 residual of the scanned loop through
-    a float32 copy of the whole stack per iteration (now kept as float32 / integer bits, `models.update`);
-    the softmax of the convex upsampling ran its backward reductions as slow kernels (0.6 s -> 0.26 s,
-    now written out over the 9 neighbours, `models.upsample`).
-  RAFT-Stereo fine-tuning, bfloat16 (160 x 352 / 4, 4.1 s): 35 % the trainable encoders' backward (fnet's
-    full-resolution layer1 and layer2.0 convolutions 0.55 s), 18 % their forward, 12 % the loop, and of the
-    unnamed 33 % 0.39 s in reduce-window kernels.  Fixed on the way: XLA's own weight gradient inside the
-    scanned loop was 40-150x slower than per-tap products, which now serve every stride-1 kernel (the step
-    2.0x -> 1.14x the reference's).  Then (3.7 s traced -> 3.1 s): the reduce-windows were the convolutions'
-    bias gradients, which JAX's transpose summed in bfloat16 (XLA rounds every partial sum, 4 % off, and
-    runs them as a single-threaded tree of windows, 17 ms each at full resolution): now summed in float32
-    (`models.layers.add_bias`); XLA's stride-2 gradients (layer2.0 / layer3.0 and their shortcuts: 3x3
-    weight gradient 174 ms, input gradient 61 ms) are hand-written (`models.conv_vjp.strided_input_grad`);
-    the update block's convolution inputs were stacked through float32 copies of the whole stack each
-    iteration (now as bits, `models.residual_bits`); instance norm's gradient kept x - mean in float32
-    (now x itself, `models.layers.instance_norm`: temps 1.08 -> 0.81 GB).  Now: fnet's backward 0.85 s and
-    forward 0.42 s, the loop 0.70 s, cnet 0.48 s, and of 1.0 s unnamed fusions 0.25 s transposing g for the
-    weight gradients ((N, H, W, Cout) -> (Cout, P)) and 0.14 s cutting out the per-tap windows: the
-    per-tap formulation's own traffic, which XLA's CPU copies move at 2-4 GB/s.
-  image fusion, bfloat16 (160 x 352 / 4, 3.7 s traced): HSVNet's frozen encoder on 4 full-resolution
-    images 0.9 s (XLA's float32 convolutions at ~130 GFLOP/s; the release's oneDNN ran these ~1.5x faster
-    inside its step), RAFT-Stereo's encoders forward and input-gradient backward 1.2 s, the loop 0.42 s
-    (the release's loop took ~0.7 s).  The frozen encoders (HSVNet's, the feature-fusion fnet) now run their
-    full-resolution layers in float32 (`BasicEncoder.stem_dtype`), which saves a bfloat16 round trip per
-    activation (XLA's CPU backend rounds through float32 at every bfloat16 elementwise op).
-  Other kernels for those full-resolution convolutions (one process, the candidates compiled with their own
-    `compiler_options` and timed in turns; 4 x 160 x 352, 3x3, 64 -> 64): this jaxlib's oneDNN convolution
-    rewriter is compiled out (`xla_cpu_experimental_onednn_custom_call` leaves the convolutions as they are);
-    XLA's Eigen convolution (YNNPACK's convolution fusion off) is as fast as YNNPACK's (100 vs 103 ms float32);
-    oneDNN's dot fusions (`xla_cpu_use_onednn`, INDIVIDUAL_DOT) are 1.1-1.5x faster than YNNPACK's float32
-    products at the weight-gradient shapes but 2.5-3x slower in bfloat16; Winograd F(2x2, 3x3) and F(4x4, 3x3)
-    in float32 are 1.4-2.2x slower than XLA's convolution (their transforms run on XLA's elementwise kernels).
-  Two cores against one (`taskset -c 0`): the fine-tuning step takes 3.77 s on one core and 2.5-2.6 s on two
-    (1.45x), the reference's 5.3 s and 2.6 s (2.0x; its two threads pinned to one core).  Less work, less
-    parallel: the weight gradients' products have a (Cout, Cin) = 64 x 64 output, which YNNPACK does not split
-    (it splits the output, not the P-long contraction: 64 x 112640 x 64 in bfloat16 takes 2.9 ms on one core
-    or two), and the full-resolution ones are memory-bound (~9 GB/s of operands).  Tried and slower for
-    3x3 64 -> 64 at 2 x 160 x 352 (93 ms now): P split into independent halves or quarters (85-102 ms), a scan
-    over bands of 2-16 rows with per-tap or im2col products (117-164 ms), one im2col product (203 ms), windows
-    as contiguous slices of the flattened padded rows (125 ms); the scheduler flags
-    (`xla_cpu_scheduler_type=CPU_SCHEDULER_TYPE_CONCURRENCY_OPTIMIZED`) change nothing.
-  Page faults: each step maps its temporary buffer (774 MB at 160 x 352 / 4) afresh, 200k minor faults and
-    0.4 s of system time a step.  glibc settings that keep it mapped (`MALLOC_ARENA_MAX=1`,
-    `MALLOC_MMAP_MAX_=0`, a high trim threshold) remove the faults but not the time (2.535 vs 2.532 s,
-    interleaved) and raise the peak RSS from 1.89 to 2.61 GB; transparent huge pages for the heap
-    (`GLIBC_TUNABLES=glibc.malloc.hugetlb=1`) ran 1.7x slower beside another process (compaction stalls).
-
-Where the memory goes (160 x 352 / 4, bfloat16: the process's resident set by stage, XLA's buffer
-assignment and live ranges from `--xla_dump_to`): importing jax and the trainer's libraries 0.27 GB; the
-backend, parameters and AdamW moments 0.23 GB; the compiled program 0.22 GB; the step's temporaries
-0.35 GB, peaking inside the refinement loop's forward (the loop's stacked residuals, the encoders'
-residuals).  Fixed on the way: every weight gradient's nine windows were widened to float32 and built in the
-forward pass (0.24 GB of a 0.67 GB peak, `models.conv_vjp.weight_grad`); the fusion's float32 residuals
-(0.07 GB, now recomputed, `models.feature_fusion`); compilation peaked at 2.1 GB with XLA's MLIR fusion
-emitters (1.1 GB with its classic ones) and its leftovers stayed under the first step
-(`training/memory.py`).
+The state is donated, so the timed callable threads it from call to call (`_Stepper`); compilation goes
+through `lower(...).compile()` as `run_case` expects, the way the trainer compiles (`training/memory.compile_step`).
+XLA's cost analysis counts the refinement loop's body once, so GFLOP/s is a lower bound.  The profiles of
+these steps (where the time and the memory go) and what was tried: docs/performance.md.
 """
 
 from __future__ import annotations

@@ -15,8 +15,8 @@ and lowered step, the parameter initialisation's programs).
   xla_cpu_scheduler_type=1            the memory-optimised instruction order (CPU_SCHEDULER_TYPE_MEMORY_
                                       OPTIMIZED): fewer temporaries, as fast.
 
-The inference programs keep XLA's defaults: these options slow them down.  Measurements: docs/performance.md
-("Training memory").
+The inference programs keep XLA's defaults: these options slow them down.  Measurements: docs/performance.md,
+"Training memory options".
 """
 
 from __future__ import annotations
