@@ -10,6 +10,7 @@ import os
 import pathlib
 import subprocess
 import sys
+import time
 import warnings
 
 import jax
@@ -68,6 +69,24 @@ def test_announce_compile_names_the_work(capsys):
         jax.jit(lambda x: x * 2 + 1)(np.arange(3.0)).block_until_ready()
     err = capsys.readouterr().err.splitlines()
     assert err[0] == "compiling a tiny program ..." and err[-1].startswith("compiled in ")
+
+
+def test_a_slow_compilation_says_so_while_it_runs(capsys):
+    announcer = compile_cache._Announcer(0.05, when=lambda: True)
+    event = "/jax/core/compile/backend_compile_duration"
+    announcer.on_scalar(event, 0.0, fun_name="jit(slow)")
+    time.sleep(0.5)
+    assert capsys.readouterr().err == "compiling jit(slow) ...\n"  # said while it compiles
+    announcer.on_duration(event, 2.5, fun_name="jit(slow)")
+    announcer.on_scalar(event, 0.0, fun_name="jit(fast)")
+    announcer.on_duration(event, 0.01, fun_name="jit(fast)")  # done before after_s: nothing said
+    time.sleep(0.2)
+    assert capsys.readouterr().err == "compiled jit(slow) in 2.5 s\n"
+    quiet = compile_cache._Announcer(0.0, when=lambda: False)  # stderr not a terminal
+    quiet.on_scalar(event, 0.0, fun_name="jit(slow)")
+    time.sleep(0.2)
+    quiet.on_duration(event, 2.5, fun_name="jit(slow)")
+    assert capsys.readouterr().err == ""
 
 
 def _run(args: list[str], env: dict, cwd: pathlib.Path) -> dict:

@@ -13,8 +13,9 @@ thresholds.  The folder is not bounded in size (JAX's size limit needs the `file
 reclaim the space, nothing else lives there.  `python -m benchmarks` never calls this: it measures compilation.
 
 While a program compiles for longer than `SLOW_COMPILE_S`, `compiling jit(name) ...` is on stderr, and when it
-is done, how long it took (or that it came from the cache).  `announce_compile(what)` does the same around one
-named piece of work, such as the trainer's ahead-of-time compilation of its step.
+is done, how long it took (or that it came from the cache), when stderr is a terminal (like the progress bars;
+a log or a test's captured output stays as it was).  `announce_compile(what)` names one piece of work
+unconditionally, such as the trainer's ahead-of-time compilation of its step.
 """
 
 from __future__ import annotations
@@ -83,14 +84,22 @@ def enable_compile_cache(enabled: bool = True) -> pathlib.Path | None:
     return folder
 
 
+def _stderr_is_terminal() -> bool:
+    try:
+        return sys.stderr.isatty()
+    except (AttributeError, ValueError):  # replaced by an object without isatty, or closed
+        return False
+
+
 class _Announcer:
     """Prints `compiling NAME ...` for a compilation still running after `after_s`, then its time.
 
     Fed by JAX's monitoring events, per thread (compilations of different threads do not interleave their
-    state); quiet inside `announce_compile`, which names the work itself."""
+    state); only while `when()` (stderr is a terminal); quiet inside `announce_compile`, which names the work
+    itself."""
 
-    def __init__(self, after_s: float):
-        self.after_s = after_s
+    def __init__(self, after_s: float, when=_stderr_is_terminal):
+        self.after_s, self.when = after_s, when
         self.local = threading.local()
         self.lock = threading.Lock()
 
@@ -99,7 +108,7 @@ class _Announcer:
         tqdm.write(text, file=sys.stderr)  # keeps an open progress bar intact
 
     def on_scalar(self, event: str, value: float, **kwargs) -> None:
-        if event != _COMPILE_EVENT or getattr(self.local, "quiet", 0):
+        if event != _COMPILE_EVENT or getattr(self.local, "quiet", 0) or not self.when():
             return
         name = str(kwargs.get("fun_name", "a program"))
         state = {"name": name, "shown": False, "hit": False}
@@ -140,7 +149,8 @@ _INSTALL_LOCK = threading.Lock()
 
 
 def announce_slow_compiles(after_s: float = SLOW_COMPILE_S) -> None:
-    """From now on, a compilation still running after `after_s` seconds says so on stderr (once per process)."""
+    """From now on, a compilation still running after `after_s` seconds says so on stderr when stderr is a
+    terminal (installed once per process)."""
     global _ANNOUNCER
     if not hasattr(jax.monitoring, "register_scalar_listener"):  # an older jax: no start-of-compile event
         return
