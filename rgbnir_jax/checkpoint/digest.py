@@ -1,5 +1,5 @@
-"""Digests that tell a checkpoint's content apart: of its tensors (stored by `save_variables`, checked on every
-load) and of its bytes on disk (what `eval.py` records to know that a rerun used the same weights).
+"""A digest of a checkpoint's tensors: stored by `save_variables`, checked on every load, and what `eval.py`
+records of each model (`MethodRunner.parameters`) to know that a rerun used the same weights.
 
 `tensor_digest(tensors)` is a SHA-256 over the tensors as the loaders read them back (sorted names, each
 name's dtype, shape and C-order bytes), so it is the same for an `.npz`, a `.safetensors` file and an orbax
@@ -9,8 +9,6 @@ directory of one model, and any flipped byte in a stored array changes it.
 from __future__ import annotations
 
 import hashlib
-import os
-import pathlib
 from typing import Any, Mapping
 
 import numpy as np
@@ -46,17 +44,3 @@ def check_tensor_digest(tensors: Mapping[str, Any], metadata: Mapping[str, Any],
         raise CheckpointCorruptError(
             f"{what} is damaged: its tensors' digest is {actual[:19]}..., the one saved with them "
             f"{str(expected)[:19]}...; the file changed after it was written (copy it again or re-save it)")
-
-
-def content_digest(path: str | os.PathLike) -> str:
-    """`sha256:<hex>` of a file's bytes, or of a folder's files (relative paths and bytes, sorted)."""
-    path = pathlib.Path(path)
-    h = hashlib.sha256()
-    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
-    for file in files:
-        if file is not path:
-            h.update(f"{file.relative_to(path).as_posix()}\0".encode())
-        with open(file, "rb") as f:
-            for block in iter(lambda: f.read(1 << 20), b""):
-                h.update(block)
-    return f"{ALGORITHM}:{h.hexdigest()}"
