@@ -39,6 +39,9 @@ def main(argv=None) -> int:
     if unknown:
         parser.error(f"--areas: unknown area {unknown[0]!r}; known: {', '.join(AREAS + EXTRA_AREAS)}")
 
+    # the compile column measures XLA's compilation: never a persistent cache's read (a JAX_COMPILATION_CACHE_DIR
+    # in the environment included)
+    jax.config.update("jax_enable_compilation_cache", False)
     device = jax.devices()[0]
     print(f"# jax {jax.__version__} on {device.platform} ({device.device_kind}), {jax.device_count()} device(s), "
           f"{platform.processor() or platform.machine()}", flush=True)

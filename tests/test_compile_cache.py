@@ -5,6 +5,7 @@ The rest of the suite runs with the cache off (`RGBNIR_COMPILE_CACHE=0`, `confte
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import pathlib
@@ -62,6 +63,20 @@ def test_off_by_flag_or_environment(monkeypatch, tmp_path):
         assert compile_cache.enable_compile_cache(True) is None
     assert not (tmp_path / "rgbnir-jax").exists()
     assert jax.config.jax_compilation_cache_dir != str(compile_cache.cache_dir())
+
+
+def test_every_command_line_has_the_flag():
+    from rgbnir_jax.evaluation.cli import build_parser as eval_parser
+    from rgbnir_jax.predict.__main__ import build_parser as predict_parser
+
+    assert eval_parser().parse_args(["--no-compile-cache"]).no_compile_cache
+    assert predict_parser().parse_args(["--left", "l", "--right", "r", "--no-compile-cache"]).no_compile_cache
+    spec = importlib.util.spec_from_file_location("train_cli", REPO / "train.py")
+    train = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(train)
+    fv, holders = train._flags(["train.py"])
+    fv(["train.py", "--no-compile-cache"])
+    assert holders["no_cache"].value
 
 
 def test_announce_compile_names_the_work(capsys):
