@@ -1,6 +1,6 @@
 """Keep the train step's peak resident set small: compiler options, and a clean heap before the first step.
 
-XLA's compilation of the train step allocates several hundred MiB on the C heap and frees it when done, but
+XLA's compilation of the train step allocates much memory on the C heap and frees it when done, but
 glibc keeps the freed pages in its arenas: they stay in the process's resident set, and the step's own buffers
 are then allocated on top of them.  `malloc_trim(0)` returns the free pages, so the peak resident set becomes
 the step's working set rather than compilation leftovers plus the working set.  A no-op where the C library is
