@@ -124,3 +124,15 @@ def test_a_malformed_calibration_is_one_line(tmp_path, capsys):
     rc = main(ARGS + ["--methods", "sgbm-rgb", "--data", str(tmp_path / "seq"), "--out", str(tmp_path / "out")])
     line = _one_error_line(capsys)
     assert rc == 1 and "1 unreadable" in line and "IndexError" in line
+
+
+def test_out_of_memory_names_the_frame_and_what_to_lower(tmp_path, capsys, monkeypatch):
+    from rgbnir_jax.evaluation.methods import MethodRunner
+
+    def exhausted(self, method, frame, cache):
+        raise RuntimeError("RESOURCE_EXHAUSTED: Out of memory while trying to allocate 5000000000 bytes.")
+    monkeypatch.setattr(MethodRunner, "disparity", exhausted)
+    rc = main(ARGS + ["--methods", "sgbm-rgb", "--out", str(tmp_path / "out")])
+    line = _one_error_line(capsys)
+    assert rc == 2 and "out of memory (could not allocate 5.00 GB); on the 32 x 32 frame" in line, line
+    assert "evaluate smaller frames" in line

@@ -16,7 +16,7 @@ from . import checkpoints, figures, report
 from .export import FusedExporter
 from .methods import LEARNED_FUSION_MODES, METHODS, MethodRunner, select_methods
 from .metrics import DEFAULT_MAX_DEPTH_M
-from .runner import evaluate
+from .runner import CURRENT, evaluate
 from .sequence import ProceduralSequence
 
 DEFAULT_OUT = pathlib.Path("out/eval")
@@ -98,8 +98,9 @@ def main(argv=None) -> int:
     return run_command("eval.py", lambda: _run(args), debug=args.debug,
                        interrupted=lambda: f"the per-frame results so far are in {args.out}; the same command "
                                            "resumes",
-                       memory_hint=lambda: "evaluate smaller frames (--size, or a downscaled --data), fewer "
-                                           "--iters / --feature-fusion-iters")
+                       memory_hint=lambda: f"on {CURRENT.get('frame', 'the first frame')}; evaluate "
+                                           "smaller frames (--size, or a downscaled --data), fewer --iters / "
+                                           "--feature-fusion-iters")
 
 
 def _run(args) -> int:

@@ -30,6 +30,8 @@ from typing import Callable
 import numpy as np
 from tqdm import tqdm
 
+from rgbnir_jax.cli import is_out_of_memory
+
 from . import benchmark_metrics, metrics
 from .frames import frame_list_digest, frame_paths
 from .methods import Method, MethodRunner
@@ -37,6 +39,7 @@ from .methods import Method, MethodRunner
 FRAMES_FILE = "frames.jsonl"
 RUN_FILE = "run.json"
 FIGDATA = "figdata"
+CURRENT: dict[str, str] = {}  # the frame being evaluated, for an out-of-memory message
 
 
 class RecordsError(ValueError):
@@ -230,6 +233,8 @@ def evaluate(dataset, runner: MethodRunner, methods: list[Method], out, *, ident
                 bar.update(1)
                 continue
             cache: dict = {}
+            CURRENT["frame"] = (f"the {np.shape(frame['rgb_left'])[0]} x {np.shape(frame['rgb_left'])[1]} frame "
+                                f"{frame['frame_id']}")
             fig = _figure_dir(out, frame, index)
             base = {"index": index, "frame_id": str(frame["frame_id"]),
                     "condition": str(frame.get("condition", "unknown"))}
@@ -238,6 +243,8 @@ def evaluate(dataset, runner: MethodRunner, methods: list[Method], out, *, ident
                 try:
                     pred, extra = runner.disparity(method, frame, cache)
                 except Exception as err:  # noqa: BLE001 -- one failing method must not end the evaluation
+                    if is_out_of_memory(err):  # ... but running out of memory ends it: every method would
+                        raise
                     _append(f, {"kind": "method_error", **base, "method": method.name,
                                 "error": f"{type(err).__name__}: {err}"})
                     continue
