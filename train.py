@@ -78,8 +78,15 @@ def main(argv=None) -> int:
 
     return run_command("train.py", body, debug="--debug" in argv, interrupted=lambda: (
         f"the same command resumes from the last checkpoint in {f['workdir'].value}"),
-        memory_hint=lambda: "lower --config.batch_size (with --config.accum_steps to keep the batch), "
-                            "--config.data.crop or --config.train_iters")
+        memory_hint=lambda: _memory_hint(f["config"].value))
+
+
+def _memory_hint(config) -> str:
+    """What needed the memory (the step's batch and crop) and what to lower."""
+    size = "" if config is None else (f"a step of batch {config.batch_size} at {tuple(config.data.crop)} crops, "
+                                      f"{config.train_iters} iterations; ")
+    return (size + "lower --config.batch_size (with --config.accum_steps to keep the batch), "
+            "--config.data.crop or --config.train_iters")
 
 
 if __name__ == "__main__":

@@ -157,3 +157,15 @@ def test_a_workdir_or_a_damaged_run_as_a_model_is_one_line(workdir, tmp_path, ca
     err = _lines(capsys.readouterr().err)
     assert len(err) == 1 and "checkpoint step 4 cannot be read" in err[0] and "--step" in err[0], err
     assert json.loads((damaged / "config.json").read_text())  # the run is left as it was
+
+
+def test_out_of_memory_says_what_needed_it_and_what_to_lower(tmp_path, capsys, monkeypatch):
+    def exhausted(config, workdir, **kwargs):
+        raise RuntimeError("RESOURCE_EXHAUSTED: Out of memory while trying to allocate 3000000000 bytes.")
+    monkeypatch.setattr(train_py, "train", exhausted)
+    rc = train_py.main(["train.py", "--config", str(REPO_ROOT / "configs/tiny.py"), "--workdir", str(tmp_path / "w"),
+                        *tiny_flags()])
+    err = _lines(capsys.readouterr().err)
+    assert rc == 2 and len(err) == 1, err
+    assert "out of memory (could not allocate 3.00 GB); a step of batch 2 at (32, 32) crops" in err[0]
+    assert "lower --config.batch_size" in err[0]
