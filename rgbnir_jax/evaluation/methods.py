@@ -272,9 +272,9 @@ class MethodRunner:
                 raise ValueError("input 'learned' needs the image-fusion model, which is not loaded")
             fuse = self.models["image_fusion"].fuse
             if self.learned_fusion == "pair":  # one batch [left, right], as the release fuses a stereo pair
-                pair = np.asarray(fuse(rgb, nir))
+                pair = np.asarray(fuse(rgb_views, nir_views))
             else:
-                pair = np.stack([np.asarray(fuse(rgb[i:i + 1], nir[i:i + 1]))[0] for i in range(2)])
+                pair = np.stack([np.asarray(fuse(rgb_views[i:i + 1], nir_views[i:i + 1]))[0] for i in range(2)])
         elif name in CLASSICAL_INPUTS:
             if name not in self._fusions:
                 self._fusions[name] = _classical(name)
