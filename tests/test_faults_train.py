@@ -87,10 +87,16 @@ def test_a_full_disk_is_one_line(tmp_path, monkeypatch, capsys):
     assert rc == 2 and len(err) == 1 and "the disk is full" in err[0] and "latest intact checkpoint is step 2" in err[0]
     monkeypatch.undo()
 
-    def enospc(*args, **kwargs):  # the disk fills while orbax writes: its own error wraps the OSError
+    def enospc(*args, **kwargs):  # the disk fills while orbax writes: its own error wraps the OSError, and
+        for _ in range(100):  # its writer threads' callbacks print tracebacks on the way out
+            print("Traceback (most recent call last):\nRuntimeError: Event loop is closed", file=sys.stderr)
         raise ValueError("writing failed") from OSError(errno.ENOSPC, "No space left on device")
     monkeypatch.setattr(ckpt.manager, "save", enospc)
-    with pytest.raises(CheckpointSaveError, match="saving checkpoint step 6 .* No space left on device") as info:
+    monkeypatch.setattr(checkpointing.time, "sleep", lambda seconds: None)
+    rc = run_command("train.py", lambda: ckpt.save(6, _state(6), {}), debug=False)
+    err = _lines(capsys.readouterr().err)
+    assert rc == 2 and len(err) == 1 and "saving checkpoint step 6" in err[0] and "No space left" in err[0], err
+    with pytest.raises(CheckpointSaveError) as info:
         ckpt.save(6, _state(6), {})
     assert info.value.errno == errno.ENOSPC
     ckpt.close()
