@@ -17,12 +17,8 @@ import numpy as np
 from benchmarks.common import Case
 
 # The kernel formulations themselves (internal names: this module times them against each other).
-try:
-    from rgbnir_jax.ops.cpu_conv import _shifted_products
-    from rgbnir_jax.ops.winograd import winograd_conv3x3
-except ImportError:  # before the kernels moved out of `rgbnir_jax.models` (issue 25)
-    from rgbnir_jax.models.conv_vjp import _shifted_products
-    from rgbnir_jax.models.winograd import winograd_conv3x3
+from rgbnir_jax.ops.cpu_conv import _shifted_products
+from rgbnir_jax.ops.winograd import winograd_conv3x3
 
 # (N, H, W, Cin) -> Cout
 SHAPES = (

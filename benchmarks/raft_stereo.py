@@ -36,7 +36,7 @@ def _flops(config, h: int, w: int, iters: int):
         x = jnp.zeros((1, h, w, 3), jnp.float32)
         model = RAFTStereo(config)
         encode = jax.jit(lambda v, a, b: model.apply(v, a, b, method=RAFTStereo.encode))
-        one = compiled_flops(make_disparity_fn(config, 1), variables, x, x)
+        one = compiled_flops(make_disparity_fn(config, 1, kernels="xla"), variables, x, x)
         body = one - compiled_flops(encode, variables, x, x)
         return one + (iters - 1) * body
 

@@ -17,6 +17,7 @@ def get_config():
                         fusion="bAFF", schedule=("fusion", "nir"), valid_iters=4))
     c.init_checkpoint = "checkpoints/demo/raft_stereo.npz"
     c.frozen = (r"^fnet/", r"^update_block/", r"^cnet/.*/norm\d/", r"/\w+_bn\d/")  # as configs/feature_fusion.py
+    c.memory.per_image_encoder = True  # fnet is frozen: one image at a time
     c.train_iters = 2  # x 2 volumes
     c.num_steps = 300
     c.batch_size = 4

@@ -17,7 +17,7 @@ Every choice and its source:
   arguments.py `wdecay`, train_model/ddp.py `OneCycleLR(pct_start=0.01, anneal_strategy="linear")`).
 - 7 iterations per volume (14 GRU updates) in training: the release's `self.model(..., iters=7)`.
 - batch 12, mixed precision: the release (`args.batch_size = 12`, `args.mixed_precision = True`; bfloat16
-  here, with float32 parameters and losses).
+  here, with float32 parameters and losses, where bfloat16 is faster: `compute_dtype = "auto"`).
 - gamma 0.9: the release's `gt_loss` (RAFT-Stereo's sequence loss).
 - crop (540, 720), the real frames whole: the release trains on uncropped frames (720 x 540; SceneFlow's
   960 wide frames are cropped to 720 here, since batches need one shape).
@@ -40,7 +40,8 @@ def get_config():
     c.model.schedule = ("fusion", "nir")
     c.init_checkpoint = ""
     c.frozen = (r"^fnet/", r"^update_block/", r"^cnet/.*/norm\d/", r"/\w+_bn\d/")
-    c.compute_dtype = "bfloat16"
+    c.compute_dtype = "auto"  # bfloat16 where it is faster (the release's mixed precision), else float32
+    c.memory.per_image_encoder = True  # fnet is frozen: encode one image at a time (less memory, same values)
     c.train_iters = 7  # x 2 volumes = 14 GRU updates
     c.num_steps = 100_000
     c.batch_size = 12

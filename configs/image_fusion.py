@@ -29,7 +29,7 @@ def get_config():
     c.image_fusion.image_weight = 150.0
     c.image_fusion.disparity_weight = 1.0
     c.frozen = (r"^stereo/", r"^fusion/encoder/", r"/\w+_bn\d/")
-    c.compute_dtype = "bfloat16"
+    c.compute_dtype = "auto"  # bfloat16 where it is faster, else float32
     c.train_iters = 22
     c.num_steps = 50_000
     c.batch_size = 16

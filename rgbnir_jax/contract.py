@@ -34,7 +34,7 @@ DISTORTED_SUFFIX = "_distorted"  # raw captures: `rgb/left_distorted.png`, ... (
 
 PAD_DIVISOR = 32
 
-COMPUTE_DTYPES = ("float32", "bfloat16")
+COMPUTE_DTYPES = ("float32", "bfloat16", "auto")  # auto: bfloat16 where it is faster (rgbnir_jax.ops.machine)
 
 
 def condition_or_unknown(value: Any) -> str:
@@ -136,7 +136,7 @@ def check_choice(value: Any, name: str, choices: tuple) -> Any:
 
 
 def parse_compute_dtype(compute_dtype: Any) -> str:
-    """'float32' | 'bfloat16' (or the numpy/jnp dtypes) -> the dtype's name; ValueError otherwise."""
+    """'float32' | 'bfloat16' | 'auto' (or the numpy/jnp dtypes) -> the name; ValueError otherwise."""
     try:
         key = compute_dtype if isinstance(compute_dtype, str) else np.dtype(compute_dtype).name
     except TypeError:

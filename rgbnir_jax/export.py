@@ -36,6 +36,7 @@ import numpy as np
 
 from rgbnir_jax.contract import check_positive_int
 from rgbnir_jax.inference.models import FeatureFusionModel, StereoModel
+from rgbnir_jax.ops import compute_dtype
 
 OUTPUT_NAME = "disparity"
 INIT_NAME = "init"
@@ -56,7 +57,7 @@ def input_specs(model, *, height: int, width: int, batch: int = 1, warm_start: b
 
 
 def _positional(model, iters: int, warm_start: bool) -> Callable:
-    fn = model.disparity_fn(iters)
+    fn = model.disparity_fn(iters, kernels="xla")  # plain lax: the artifact may run on another backend
     if warm_start:
         return lambda *arrays: fn(*arrays[:-1], init=arrays[-1])
     return lambda *arrays: fn(*arrays)
@@ -133,7 +134,7 @@ def to_onnx(model, path, *, height: int, width: int, iters: int, batch: int = 1,
     """
     from jax2onnx import to_onnx as convert  # optional dependency: the [export] extra
 
-    if model.compute_dtype != "float32":
+    if compute_dtype(model.compute_dtype) != "float32":
         raise ValueError(f"model must compute in float32 for ONNX, got compute_dtype={model.compute_dtype!r} "
                          "(jax2onnx's bfloat16 Loop graph does not load in onnxruntime)")
     specs = input_specs(model, height=height, width=width, batch=batch, warm_start=warm_start)

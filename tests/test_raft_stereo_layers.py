@@ -6,7 +6,7 @@ import numpy as np
 
 from rgbnir_jax.models.corr import build_corr_pyramid, lookup_corr
 from rgbnir_jax.models.init import declared_shapes, fresh_variables, unboxed_shapes
-from rgbnir_jax.models.layers import add_bias, instance_norm
+from rgbnir_jax.ops.cpu_norms import add_bias, instance_norm
 from rgbnir_jax.models.upsample import convex_upsample, pool2x, resize_align_corners
 from tolerance import assert_close
 
@@ -130,8 +130,7 @@ def test_encoder_stem_dtype_runs_the_full_resolution_layers_in_float32():
         assert (jax.tree_util.tree_structure(unboxed_shapes(declared_shapes(model, x)))
                 == jax.tree_util.tree_structure(variables))
         jaxpr = jax.make_jaxpr(lambda v, x: model.apply(v, x))(variables, x.astype(jnp.bfloat16))
-        convs = [e for e in jaxpr.eqns if e.primitive.name.startswith("custom_vjp") and len(e.invars) == 2
-                 and e.invars[1].aval.ndim == 4]  # conv_vjp.conv2d(x, kernel)
+        convs = [e for e in jaxpr.eqns if e.primitive.name == "conv_general_dilated"]  # the xla kernels' convs
         dtypes = [e.invars[0].aval.dtype for e in convs]
         assert len(dtypes) == 16  # conv1, 4 in layer1, 5 + 5 in layer2-3 (with their shortcuts), conv2
         assert dtypes[:5] == [jnp.dtype(stem or jnp.bfloat16)] * 5 and set(dtypes[5:]) == {jnp.dtype(jnp.bfloat16)}

@@ -24,10 +24,11 @@ from rgbnir_jax.checkpoint import (path_names, read_metadata, read_state_dict, s
                                    to_flax_array, torch_key)
 from rgbnir_jax.contract import parse_compute_dtype
 from rgbnir_jax.inference.models import FeatureFusionModel, ImageFusionModel, RandomWeightsWarning, StereoModel
-from rgbnir_jax.inference.programs import CONFIG_TYPES, build_module, check_config
+from rgbnir_jax.inference.programs import build_module, check_config
 from rgbnir_jax.models.config import FeatureFusionConfig, RAFTStereoConfig
 from rgbnir_jax.models.init import declared_shapes as module_shapes
 from rgbnir_jax.models.init import fresh_variables, unboxed_shapes
+from rgbnir_jax.inference.registry import model_kind
 
 Source = str | os.PathLike | Mapping[str, Any] | None
 
@@ -41,7 +42,7 @@ DEMO_WEIGHTS = {"raft_stereo": DEMO_DIR / "raft_stereo.npz", "feature_fusion": D
 @functools.lru_cache(maxsize=16)
 def declared_shapes(kind: str, config: Any) -> Any:
     """The variables' structure of a model, with each leaf's declared initialiser (nothing computed)."""
-    module = build_module(kind, config)
+    module = build_module(kind, config, kernels="xla")
     size = 32 if config is None else 2 ** (config.n_downsample + 3)
     rgb = jnp.zeros((1, size, size, 3), jnp.float32)
     nir = jnp.zeros((1, size, size, 1), jnp.float32)
@@ -131,10 +132,10 @@ def load_variables(kind: str, source: Source, config: Any = None, *, seed: int =
     stored = read_metadata(source)
     if config is None and stored.get("kind") == kind and stored.get("config") is not None:
         try:
-            config = CONFIG_TYPES[kind](**stored["config"])  # the architecture `model.save` wrote
+            config = model_kind(kind).config_type(**stored["config"])  # the architecture `model.save` wrote
         except (TypeError, ValueError) as err:
             raise ValueError(f"checkpoint {source}: its stored architecture does not fit "
-                             f"{CONFIG_TYPES[kind].__name__} ({err}); pass config= explicitly") from err
+                             f"{model_kind(kind).config_type.__name__} ({err}); pass config= explicitly") from err
     elif config is None and state is not None:
         config = guess(state)
     elif config is None:
@@ -154,49 +155,51 @@ def load_variables(kind: str, source: Source, config: Any = None, *, seed: int =
 
 
 def load_stereo_model(source: Source = None, config: RAFTStereoConfig | None = None,
-                      compute_dtype: Any = "float32", *, seed: int = 0) -> StereoModel:
+                      compute_dtype: Any = "float32", *, seed: int = 0, kernels: str = "auto") -> StereoModel:
     """RAFT-Stereo ready for `disparity(left, right)`.
 
     Args:
       source: any checkpoint source (module doc), e.g. the reference's `raftstereo-middlebury.pth`.
       config: the architecture; by default the released standard one, or the realtime one when the
         checkpoint has the realtime model's shared backbone.
-      compute_dtype: 'float32' or 'bfloat16'.
+      compute_dtype: 'float32', 'bfloat16' or 'auto' (bfloat16 where it is faster: an accelerator, a CPU
+        with AMX).  kernels: 'auto', 'xla' or 'cpu' (`rgbnir_jax.ops`; the same values either way).
     Raises:
       CheckpointMismatchError (a ValueError): the tensors do not fit `config` (counts, the first keys, and
         which model the checkpoint looks like).
     """
     parse_compute_dtype(compute_dtype)  # bad arguments fail before any work
-    return StereoModel(*load_variables("raft_stereo", source, config, seed=seed), compute_dtype)
+    return StereoModel(*load_variables("raft_stereo", source, config, seed=seed), compute_dtype, kernels=kernels)
 
 
 def load_feature_fusion_model(source: Source = None, config: FeatureFusionConfig | None = None,
                               compute_dtype: Any = "float32", *, seed: int = 0,
-                              fusion_stats: str = "batch") -> FeatureFusionModel:
+                              fusion_stats: str = "batch", kernels: str = "auto") -> FeatureFusionModel:
     """The RGB-NIR feature-fusion stereo model ready for `disparity(rgb_l, rgb_r, nir_l, nir_r)`.
 
     Args:
       source: any checkpoint source, e.g. the release's `model_feature_fusion.pth`; a RAFT-Stereo checkpoint
         (detected by its context stem) starts the model as `from_raft_stereo` describes.
       config: the architecture; by default guessed from the state dict (defaults: bAFF, schedule fusion, nir).
-      compute_dtype: 'float32' or 'bfloat16'.  fusion_stats: see `FeatureFusionModel`.
+      compute_dtype, kernels: see `load_stereo_model`.  fusion_stats: see `FeatureFusionModel`.
     """
     parse_compute_dtype(compute_dtype)
     config, variables = load_variables("feature_fusion", source, config, seed=seed)
-    return FeatureFusionModel(config, variables, compute_dtype, fusion_stats=fusion_stats)
+    return FeatureFusionModel(config, variables, compute_dtype, fusion_stats=fusion_stats, kernels=kernels)
 
 
 def load_image_fusion_model(source: Source = None, compute_dtype: Any = "float32", *, seed: int = 0,
                             fusion_stats: str = "batch", border: str = "release",
-                            release_crop: bool = True) -> ImageFusionModel:
+                            release_crop: bool = True, kernels: str = "auto") -> ImageFusionModel:
     """HSVNet ready for `fuse(rgb, nir)` -> (N, H, W, 3) float32 in 0..255.
 
     Args:
       source: any checkpoint source, e.g. the release's `model_image_fusion.pth`; None for fresh weights.
-      compute_dtype: 'float32' or 'bfloat16' (the HSV blend and the guided filter stay float32).
+      compute_dtype: 'float32', 'bfloat16' or 'auto' (the HSV blend and the guided filter stay float32).
+      kernels: see `load_stereo_model`.
       fusion_stats, border, release_crop: see `ImageFusionModel`.
     """
     parse_compute_dtype(compute_dtype)
     _, variables = load_variables("image_fusion", source, seed=seed)
     return ImageFusionModel(variables, compute_dtype, fusion_stats=fusion_stats, border=border,
-                            release_crop=release_crop)
+                            release_crop=release_crop, kernels=kernels)

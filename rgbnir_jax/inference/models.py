@@ -17,7 +17,7 @@ import numpy as np
 from rgbnir_jax.checkpoint import save_variables
 from rgbnir_jax.contract import as_image_batch, check_choice, check_iters, check_same_shape, parse_compute_dtype
 from rgbnir_jax.fusion.guided_filter import BORDERS
-from rgbnir_jax.inference.programs import check_config, compiled_program
+from rgbnir_jax.inference.programs import check_config, check_kernels, compiled_program
 from rgbnir_jax.models.attention import STATS_MODES
 
 
@@ -78,12 +78,14 @@ class CompiledModel:
     images: tuple[tuple[str, int], ...] = ()
 
     def __init__(self, config: Any, variables: Any, compute_dtype: Any = "float32", *,
-                 fusion_stats: str = "batch", **options):
+                 fusion_stats: str = "batch", kernels: str = "auto", **options):
         self.config = check_config(self.kind, config)
         self.variables = variables
         self.compute_dtype = parse_compute_dtype(compute_dtype)
         self.fusion_stats = check_choice(fusion_stats, "fusion_stats", STATS_MODES)
-        self._options = dict(compute_dtype=self.compute_dtype, fusion_stats=self.fusion_stats, **options)
+        self.kernels = check_kernels(kernels)
+        self._options = dict(compute_dtype=self.compute_dtype, fusion_stats=self.fusion_stats, kernels=self.kernels,
+                             **options)
 
     def _validated(self, *values) -> list:
         batches = [as_image_batch(v, name, channels=c, allow_2d=c == 1) for v, (name, c) in zip(values, self.images)]
@@ -122,14 +124,16 @@ class _StereoModel(CompiledModel):
     def _iters(self, iters):
         return check_iters(self.config.valid_iters if iters is None else iters)
 
-    def disparity_fn(self, iters: int | None = None) -> Callable:
+    def disparity_fn(self, iters: int | None = None, *, kernels: str | None = None) -> Callable:
         """The jitted program with this model's variables bound: `fn(*images, init=None) -> (N, H, W)`.
 
         Images (N, H, W, C) float32 in 0..255 in the order of `images` (NIR with one channel), `init` an
         optional (N, H, W) warm-start disparity in pixels.  Nothing is validated (`disparity` does that):
-        this is what `rgbnir_jax.export` traces, with the variables as constants.
+        this is what `rgbnir_jax.export` traces (with `kernels="xla"`: an artifact may run on another
+        backend), with the variables as constants.  `kernels` defaults to the model's.
         """
-        program = compiled_program(self.kind, self.config, **self._options, iters=self._iters(iters))
+        options = dict(self._options, **({} if kernels is None else {"kernels": check_kernels(kernels)}))
+        program = compiled_program(self.kind, self.config, **options, iters=self._iters(iters))
         variables = self.variables
         return lambda *images, init=None: program(variables, *images, init=init)
 
@@ -206,8 +210,8 @@ class ImageFusionModel(CompiledModel):
     images = (("rgb", 3), ("nir", 1))
 
     def __init__(self, variables: Any, compute_dtype: Any = "float32", *, fusion_stats: str = "batch",
-                 border: str = "release", release_crop: bool = True):
-        super().__init__(None, variables, compute_dtype, fusion_stats=fusion_stats,
+                 border: str = "release", release_crop: bool = True, kernels: str = "auto"):
+        super().__init__(None, variables, compute_dtype, fusion_stats=fusion_stats, kernels=kernels,
                          border=check_choice(border, "border", BORDERS), release_crop=bool(release_crop))
 
     def fuse(self, rgb, nir) -> jax.Array:

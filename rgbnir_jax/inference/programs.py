@@ -19,35 +19,31 @@ from rgbnir_jax.fusion.guided_filter import BORDERS
 from rgbnir_jax.fusion.learned import image_fusion_forward
 from rgbnir_jax.models.attention import STATS_MODES
 from rgbnir_jax.models.config import FeatureFusionConfig, RAFTStereoConfig
-from rgbnir_jax.models.feature_fusion import RAFTStereoFusion
-from rgbnir_jax.models.hsvnet import HSVNet
 from rgbnir_jax.models.padding import crop, pad_images
-from rgbnir_jax.models.raft_stereo import RAFTStereo
 from rgbnir_jax.models.refinement import flow_init_from_disparity, stereo_forward
+from rgbnir_jax.inference.registry import KINDS, model_kind
+from rgbnir_jax.ops import KERNEL_SETS, compute_dtype as resolve_dtype, kernel_set
 
-KINDS = ("raft_stereo", "feature_fusion", "image_fusion")
-CONFIG_TYPES = {"raft_stereo": RAFTStereoConfig, "feature_fusion": FeatureFusionConfig, "image_fusion": type(None)}
 
+def build_module(kind: str, config: Any, *, compute_dtype: str = "float32", kernels: str = "auto", **options):
+    """The flax module of `kind` (`rgbnir_jax.inference.registry.KINDS`; "image_fusion" takes no config).
 
-def build_module(kind: str, config: Any, *, compute_dtype: str = "float32", fusion_stats: str = "batch",
-                 per_image_encoder: bool = False):
-    """The flax module of `kind` ("raft_stereo", "feature_fusion", "image_fusion"; the last takes no config).
-
-    `per_image_encoder`: the feature-fusion model's `fnet` encodes one image at a time (the trainer's choice,
-    for the working set of its frozen encoder; see `rgbnir_jax.models.encoders.BasicEncoder`)."""
-    dtype = jnp.dtype(compute_dtype)
-    if kind == "raft_stereo":
-        return RAFTStereo(config, dtype=dtype)
-    if kind == "feature_fusion":
-        return RAFTStereoFusion(config, dtype=dtype, fusion_stats=fusion_stats, per_image_encoder=per_image_encoder)
-    return HSVNet(dtype, fusion_stats)
+    compute_dtype: 'float32', 'bfloat16' or 'auto' (bfloat16 where it is faster: `rgbnir_jax.ops.machine`);
+    kernels: 'auto', 'xla' or 'cpu' (`rgbnir_jax.ops.kernel_set`); `options`: the module's other fields
+    (fusion_stats, per_image_encoder, stem_dtype, remat_fusion)."""
+    return model_kind(kind).build(config, compute_dtype=resolve_dtype(compute_dtype), kernels=kernels, **options)
 
 
 def check_config(kind: str, config: Any) -> Any:
-    want = CONFIG_TYPES[check_choice(kind, "kind", KINDS)]
+    want = model_kind(check_choice(kind, "kind", KINDS)).config_type or type(None)
     if type(config) is not want:
         raise ValueError(f"config must be a {want.__name__} for the {kind} model, got {type(config).__name__}")
     return config
+
+
+def check_kernels(kernels: Any) -> str:
+    """`kernels` checked: one of 'auto', 'xla', 'cpu'."""
+    return check_choice(kernels, "kernels", KERNEL_SETS)
 
 
 def _stereo_program(module, iters: int, all_predictions: bool) -> Callable:
@@ -77,7 +73,7 @@ def _stereo_program(module, iters: int, all_predictions: bool) -> Callable:
 
 def compiled_program(kind: str, config: Any, *, compute_dtype: str = "float32", iters: int = 1,
                      all_predictions: bool = False, fusion_stats: str = "batch", border: str = "release",
-                     release_crop: bool = True) -> Callable:
+                     release_crop: bool = True, kernels: str = "auto") -> Callable:
     """The jitted `fn(variables, *images)` of one model kind and setting (arguments checked by the callers).
 
     Stereo kinds return positive disparity in pixels (= -flow), (N, H, W), or (updates, N, H, W) with
@@ -86,12 +82,15 @@ def compiled_program(kind: str, config: Any, *, compute_dtype: str = "float32", 
     within the same cached function).  The image fusion returns the fused (N, H, W, 3) float32 image in
     0..255.  Equal settings give the same function.
     """
-    return _cached_program(kind, config, compute_dtype, iters, all_predictions, fusion_stats, border, release_crop)
+    return _cached_program(kind, config, resolve_dtype(compute_dtype), iters, all_predictions, fusion_stats,
+                           border, release_crop, kernel_set(kernels))  # "auto" and what it resolves to: one program
 
 
 @functools.lru_cache(maxsize=64)
-def _cached_program(kind, config, compute_dtype, iters, all_predictions, fusion_stats, border, release_crop):
-    module = build_module(kind, config, compute_dtype=compute_dtype, fusion_stats=fusion_stats)
+def _cached_program(kind, config, compute_dtype, iters, all_predictions, fusion_stats, border, release_crop,
+                    kernels):
+    module = build_module(kind, config, compute_dtype=compute_dtype, kernels=kernels,
+                          **({} if kind == "raft_stereo" else {"fusion_stats": fusion_stats}))
     if kind != "image_fusion":
         return _stereo_program(module, iters, all_predictions)
 
@@ -104,21 +103,24 @@ def _cached_program(kind, config, compute_dtype, iters, all_predictions, fusion_
 
 
 def make_disparity_fn(config: RAFTStereoConfig, iters: int, *, compute_dtype: Any = "float32",
-                      all_predictions: bool = False) -> Callable:
+                      all_predictions: bool = False, kernels: str = "auto") -> Callable:
     """A jitted pure `fn(variables, left, right, init=None) -> disparity` of RAFT-Stereo for your own variables.
 
     `left`, `right`: (N, H, W, 3), uint8 or float in 0..255, any H and W (edge-padded to multiples of 32,
     split evenly, and cropped back).  `init`: optional (N, H, W) float32 disparity in pixels to start the
     refinement from (a warm start, e.g. the previous frame's result).  Returns float32 positive disparity in
-    pixels (= -flow): (N, H, W), or (iters, N, H, W) with `all_predictions`.  Values are not checked inside `jit`; `StereoModel` validates
-    before calling.  Compiles once per input shape.
+    pixels (= -flow): (N, H, W), or (iters, N, H, W) with `all_predictions`.  Values are not checked inside
+    `jit`; `StereoModel` validates before calling.  Compiles once per input shape.  `compute_dtype`
+    ('float32', 'bfloat16', 'auto') and `kernels` ('auto', 'xla', 'cpu'): see `build_module`.
     """
     return compiled_program("raft_stereo", check_config("raft_stereo", config), iters=check_iters(iters),
-                            compute_dtype=parse_compute_dtype(compute_dtype), all_predictions=bool(all_predictions))
+                            compute_dtype=parse_compute_dtype(compute_dtype), all_predictions=bool(all_predictions),
+                            kernels=check_kernels(kernels))
 
 
 def make_feature_fusion_fn(config: FeatureFusionConfig, iters: int, *, compute_dtype: Any = "float32",
-                           all_predictions: bool = False, fusion_stats: str = "batch") -> Callable:
+                           all_predictions: bool = False, fusion_stats: str = "batch",
+                           kernels: str = "auto") -> Callable:
     """A jitted pure `fn(variables, rgb_left, rgb_right, nir_left, nir_right, init=None) -> disparity`.
 
     RGB (N, H, W, 3) and NIR (N, H, W, 1), uint8 or float in 0..255, any H, W (padded and cropped back);
@@ -128,11 +130,12 @@ def make_feature_fusion_fn(config: FeatureFusionConfig, iters: int, *, compute_d
     """
     return compiled_program("feature_fusion", check_config("feature_fusion", config), iters=check_iters(iters),
                             compute_dtype=parse_compute_dtype(compute_dtype), all_predictions=bool(all_predictions),
-                            fusion_stats=check_choice(fusion_stats, "fusion_stats", STATS_MODES))
+                            fusion_stats=check_choice(fusion_stats, "fusion_stats", STATS_MODES),
+                            kernels=check_kernels(kernels))
 
 
 def make_image_fusion_fn(*, compute_dtype: Any = "float32", fusion_stats: str = "batch", border: str = "release",
-                         release_crop: bool = True) -> Callable:
+                         release_crop: bool = True, kernels: str = "auto") -> Callable:
     """A jitted pure `fn(variables, rgb, nir) -> fused` of the learned HSV fusion for your own variables.
 
     rgb (N, H, W, 3) and nir (N, H, W, 1), float or uint8 in 0..255 (not validated inside `jit`: use
@@ -140,4 +143,5 @@ def make_image_fusion_fn(*, compute_dtype: Any = "float32", fusion_stats: str = 
     """
     return compiled_program("image_fusion", None, compute_dtype=parse_compute_dtype(compute_dtype),
                             fusion_stats=check_choice(fusion_stats, "fusion_stats", STATS_MODES),
-                            border=check_choice(border, "border", BORDERS), release_crop=bool(release_crop))
+                            border=check_choice(border, "border", BORDERS), release_crop=bool(release_crop),
+                            kernels=check_kernels(kernels))

@@ -26,6 +26,7 @@ import jax.numpy as jnp
 
 from rgbnir_jax.models.init import declared
 from rgbnir_jax.models.layers import conv2d
+from rgbnir_jax.ops import XLA, Kernels
 
 STATS_MODES = ("batch", "sample")
 
@@ -64,8 +65,8 @@ class BatchStatNorm(nn.Module):
         return y.astype(x.dtype)
 
 
-def _conv1x1(features: int, name: str, dtype: Any):
-    return conv2d(features, 1, padding=0, dtype=dtype, name=name)
+def _conv1x1(features: int, name: str, dtype: Any, kernels: Kernels):
+    return conv2d(features, 1, padding=0, dtype=dtype, kernels=kernels, name=name)
 
 
 class AttentionBranch(nn.Module):
@@ -82,14 +83,15 @@ class AttentionBranch(nn.Module):
     stats: str = "batch"
     views: int = 1
     dtype: Any = jnp.float32
+    kernels: Kernels = XLA
 
     @nn.compact
     def __call__(self, x):
         eps = 1e-5 if self.branch == "local" else 1e-3
         y = x if self.branch == "local" else jnp.mean(x.astype(jnp.float32), axis=(1, 2), keepdims=True)
-        y = _conv1x1(self.channels // self.reduction, f"{self.branch}_conv1", self.dtype)(y)
+        y = _conv1x1(self.channels // self.reduction, f"{self.branch}_conv1", self.dtype, self.kernels)(y)
         y = nn.relu(BatchStatNorm(eps, self.stats, self.views, name=f"{self.branch}_bn1")(y))
-        y = _conv1x1(self.channels, f"{self.branch}_conv2", self.dtype)(y)
+        y = _conv1x1(self.channels, f"{self.branch}_conv2", self.dtype, self.kernels)(y)
         return BatchStatNorm(eps, self.stats, self.views, name=f"{self.branch}_bn2")(y)
 
 
@@ -101,11 +103,12 @@ class MSCAM(nn.Module):
     stats: str = "batch"
     views: int = 1
     dtype: Any = jnp.float32
+    kernels: Kernels = XLA
 
     @nn.compact
     def __call__(self, x):
         kw = dict(channels=self.channels, reduction=self.reduction, stats=self.stats, views=self.views,
-                  dtype=self.dtype)
+                  dtype=self.dtype, kernels=self.kernels)
         return nn.sigmoid(AttentionBranch("local", **kw, name="local_attention")(x)
                           + AttentionBranch("global", **kw, name="global_attention")(x))
 
@@ -116,9 +119,10 @@ class _AttentionFusionBase(nn.Module):
     stats: str = "batch"
     views: int = 1
     dtype: Any = jnp.float32
+    kernels: Kernels = XLA
 
     def _cam(self, name: str) -> MSCAM:
-        return MSCAM(self.channels, self.reduction, self.stats, self.views, self.dtype, name=name)
+        return MSCAM(self.channels, self.reduction, self.stats, self.views, self.dtype, self.kernels, name=name)
 
     def _balanced(self, rgb, nir):
         # Release: s = a_r + a_n + 1e-6; r' = rgb * a_r / s * 2; n' = nir * a_n / s * 2.
@@ -164,10 +168,11 @@ class ConcatFusion(nn.Module):
 
     channels: int = 256
     dtype: Any = jnp.float32
+    kernels: Kernels = XLA
 
     @nn.compact
     def __call__(self, rgb, nir):
-        return _conv1x1(self.channels, "conv1", self.dtype)(jnp.concatenate([rgb, nir], axis=-1))
+        return _conv1x1(self.channels, "conv1", self.dtype, self.kernels)(jnp.concatenate([rgb, nir], axis=-1))
 
 
 class _Elementwise(nn.Module):
@@ -190,7 +195,7 @@ def canonical_fusion_name(name: str) -> str:
 
 
 def make_fusion(name: str, channels: int = 256, *, reduction: int = 4, stats: str = "batch", views: int = 1,
-                dtype: Any = jnp.float32, module_name: str = "fusion") -> nn.Module:
+                dtype: Any = jnp.float32, kernels: Kernels = XLA, module_name: str = "fusion") -> nn.Module:
     """The fusion module called `name` (one of `FUSIONS`), as a flax submodule named `module_name`.
 
     Call it as `fusion(rgb, nir)` with two (B, H, W, channels) maps; returns (B, H, W, channels).
@@ -199,7 +204,8 @@ def make_fusion(name: str, channels: int = 256, *, reduction: int = 4, stats: st
     name = canonical_fusion_name(name)
     if stats not in STATS_MODES:
         raise ValueError(f"stats must be one of {STATS_MODES}, got {stats!r}")
-    kw = dict(channels=channels, reduction=reduction, stats=stats, views=views, dtype=dtype, name=module_name)
+    kw = dict(channels=channels, reduction=reduction, stats=stats, views=views, dtype=dtype, kernels=kernels,
+              name=module_name)
     if name == "bAFF":
         return BAFF(**kw)
     if name == "AFF":
@@ -207,7 +213,7 @@ def make_fusion(name: str, channels: int = 256, *, reduction: int = 4, stats: st
     if name == "iAFF":
         return IAFF(**kw)
     if name == "ConCat":
-        return ConcatFusion(channels, dtype, name=module_name)
+        return ConcatFusion(channels, dtype, kernels, name=module_name)
     ops = {"add": lambda a, b: (a + b) / 2, "mul": lambda a, b: a * b,
            "weight": lambda a, b: a * 0.25 + b * 0.75}
     return _Elementwise(ops[name], name=module_name)

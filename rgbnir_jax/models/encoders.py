@@ -16,17 +16,19 @@ import jax.numpy as jnp
 
 from rgbnir_jax.models.layers import conv2d, norm2d
 from rgbnir_jax.models.residual import ResidualBlock
+from rgbnir_jax.ops import XLA, Kernels
 
 ENCODER_INIT = "kaiming_fan_out"  # core/extractor.py: kaiming_normal_(mode='fan_out') on every conv
 
 
-def _layer(name: str, in_planes: int, planes: int, stride: int, norm_fn: str, train: bool, dtype):
-    first = ResidualBlock(in_planes, planes, norm_fn, stride, train, dtype, ENCODER_INIT, name=f"{name}.0")
-    second = ResidualBlock(planes, planes, norm_fn, 1, train, dtype, ENCODER_INIT, name=f"{name}.1")
+def _layer(name: str, in_planes: int, planes: int, stride: int, norm_fn: str, train: bool, dtype, kernels):
+    first = ResidualBlock(in_planes, planes, norm_fn, stride, train, dtype, ENCODER_INIT, kernels, name=f"{name}.0")
+    second = ResidualBlock(planes, planes, norm_fn, 1, train, dtype, ENCODER_INIT, kernels, name=f"{name}.1")
     return lambda x: second(first(x))
 
 
-def trunk(x: jax.Array, *, norm_fn: str, downsample: int, train: bool, dtype, stem_dtype=None) -> jax.Array:
+def trunk(x: jax.Array, *, norm_fn: str, downsample: int, train: bool, dtype, stem_dtype=None,
+          kernels: Kernels = XLA) -> jax.Array:
     """Stem (conv7x7 3->64, norm, relu) and layer1-3 (64, 96, 128 channels, two residual blocks each).
 
     Strides: conv1 1 + (n > 2), layer2 1 + (n > 1), layer3 1 + (n > 0), so (N, H, W, 3) ->
@@ -35,15 +37,15 @@ def trunk(x: jax.Array, *, norm_fn: str, downsample: int, train: bool, dtype, st
     """
     n = downsample
     sd = stem_dtype or dtype
-    x = conv2d(64, 7, stride=1 + (n > 2), dtype=sd, init=ENCODER_INIT, name="conv1")(x)
-    x = nn.relu(norm2d(norm_fn, groups=8, train=train, dtype=sd, name="norm1")(x))
-    x = _layer("layer1", 64, 64, 1, norm_fn, train, sd)(x)
-    x = _layer("layer2", 64, 96, 1 + (n > 1), norm_fn, train, dtype)(x.astype(dtype))
-    return _layer("layer3", 96, 128, 1 + (n > 0), norm_fn, train, dtype)(x)
+    x = conv2d(64, 7, stride=1 + (n > 2), dtype=sd, init=ENCODER_INIT, kernels=kernels, name="conv1")(x)
+    x = nn.relu(norm2d(norm_fn, groups=8, train=train, dtype=sd, kernels=kernels, name="norm1")(x))
+    x = _layer("layer1", 64, 64, 1, norm_fn, train, sd, kernels)(x)
+    x = _layer("layer2", 64, 96, 1 + (n > 1), norm_fn, train, dtype, kernels)(x.astype(dtype))
+    return _layer("layer3", 96, 128, 1 + (n > 0), norm_fn, train, dtype, kernels)(x)
 
 
 def context_levels(x: jax.Array, *, output_dim: Sequence[Sequence[int]], num_layers: int, norm_fn: str,
-                   train: bool, dtype) -> list[tuple[jax.Array, ...]]:
+                   train: bool, dtype, kernels: Kernels = XLA) -> list[tuple[jax.Array, ...]]:
     """The context heads per level from (N, h, w, 128) trunk features, finest level first.
 
     `output_dim` lists, per output kind (hidden state, context), the widths per level like the reference
@@ -52,22 +54,24 @@ def context_levels(x: jax.Array, *, output_dim: Sequence[Sequence[int]], num_lay
     (N, h, w, width) array per output kind, before tanh / relu.
     """
 
+    conv = lambda features, name: conv2d(features, 3, dtype=dtype, init=ENCODER_INIT, kernels=kernels, name=name)
+
     def heads(y, name: str, dim_index: int, residual: bool):
         outs = []
         for i, dims in enumerate(output_dim):
             if residual:
-                z = ResidualBlock(128, 128, norm_fn, 1, train, dtype, ENCODER_INIT, name=f"{name}.{i}.0")(y)
-                outs.append(conv2d(dims[dim_index], 3, dtype=dtype, init=ENCODER_INIT, name=f"{name}.{i}.1")(z))
+                z = ResidualBlock(128, 128, norm_fn, 1, train, dtype, ENCODER_INIT, kernels, name=f"{name}.{i}.0")(y)
+                outs.append(conv(dims[dim_index], f"{name}.{i}.1")(z))
             else:
-                outs.append(conv2d(dims[dim_index], 3, dtype=dtype, init=ENCODER_INIT, name=f"{name}.{i}")(y))
+                outs.append(conv(dims[dim_index], f"{name}.{i}")(y))
         return tuple(outs)
 
     levels = [heads(x, "outputs08", 2, True)]
     if num_layers >= 2:
-        x = _layer("layer4", 128, 128, 2, norm_fn, train, dtype)(x)
+        x = _layer("layer4", 128, 128, 2, norm_fn, train, dtype, kernels)(x)
         levels.append(heads(x, "outputs16", 1, True))
     if num_layers >= 3:
-        x = _layer("layer5", 128, 128, 2, norm_fn, train, dtype)(x)
+        x = _layer("layer5", 128, 128, 2, norm_fn, train, dtype, kernels)(x)
         levels.append(heads(x, "outputs32", 0, False))
     return levels
 
@@ -75,18 +79,12 @@ def context_levels(x: jax.Array, *, output_dim: Sequence[Sequence[int]], num_lay
 class BasicEncoder(nn.Module):
     """The matching-feature encoder `fnet`: trunk then conv1x1 128 -> `output_dim`.
 
-    `per_sample` runs it one image at a time (a `nn.scan` over the batch, parameters shared): the same
-    result, since instance norm and running-statistics batch norm treat every image alone, but the
-    full-resolution activations of one image at a time instead of the whole batch's.  For a frozen encoder
-    only (the feature-fusion model's `fnet`, which encodes 4 N images): the weight gradients of convolutions
-    inside a loop run on XLA's slow generic path (a 64 x 96 RAFT-Stereo fine-tuning step went from under 1 to
-    9 s).  Batch norm on batch statistics (`train` with norm_fn 'batch') always sees the whole batch.
-
-    `stem_dtype` (default `dtype`): the stem's and layer1's, for encoders that only run forward (frozen, on
-    images): with bfloat16 `dtype` float32 there saves every activation's round trip through bfloat16 (the
-    64-channel full-resolution convolutions run in float32 either way, `models.conv_vjp.forward_conv`):
-    HSVNet's encoder 1016 -> 919 ms on 4 x 160 x 352 (2-core Xeon).  Trained, it doubles those layers'
-    stored activations.
+    Memory and precision knobs (the same parameters and, up to rounding, the same result):
+    `per_sample` runs it one image at a time (a `nn.scan` over the batch, parameters shared), so only one
+    image's full-resolution activations are alive: for frozen encoders (a trained one's weight gradients
+    inside a loop are slow on the CPU).  Batch norm on batch statistics always sees the whole batch.
+    `stem_dtype` (default `dtype`): the stem's and layer1's precision, e.g. float32 in a bfloat16 encoder
+    that only runs forward (no bfloat16 round trip per full-resolution activation).
     """
 
     output_dim: int = 128
@@ -96,13 +94,15 @@ class BasicEncoder(nn.Module):
     dtype: Any = jnp.float32
     per_sample: bool = False
     stem_dtype: Any = None
+    kernels: Kernels = XLA
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         def features(x):
             y = trunk(x, norm_fn=self.norm_fn, downsample=self.downsample, train=self.train, dtype=self.dtype,
-                      stem_dtype=self.stem_dtype)
-            return conv2d(self.output_dim, 1, dtype=self.dtype, init=ENCODER_INIT, name="conv2")(y)
+                      stem_dtype=self.stem_dtype, kernels=self.kernels)
+            return conv2d(self.output_dim, 1, dtype=self.dtype, init=ENCODER_INIT, kernels=self.kernels,
+                          name="conv2")(y)
 
         if self.per_sample and x.shape[0] > 1 and not (self.train and self.norm_fn == "batch"):
             body = lambda module, carry, image: (carry, features(image[None])[0])
@@ -126,11 +126,13 @@ class MultiBasicEncoder(nn.Module):
     train: bool = False
     dtype: Any = jnp.float32
     stem: bool = True
+    kernels: Kernels = XLA
 
     @nn.compact
     def __call__(self, x: jax.Array, *, num_layers: int = 3, dual_inp: bool = False):
+        common = dict(norm_fn=self.norm_fn, train=self.train, dtype=self.dtype, kernels=self.kernels)
         if self.stem:
-            x = trunk(x, norm_fn=self.norm_fn, downsample=self.downsample, train=self.train, dtype=self.dtype)
+            x = trunk(x, downsample=self.downsample, **common)
         levels = context_levels(x[: x.shape[0] // 2] if dual_inp else x, output_dim=self.output_dim,
-                                num_layers=num_layers, norm_fn=self.norm_fn, train=self.train, dtype=self.dtype)
+                                num_layers=num_layers, **common)
         return (levels, x) if dual_inp else levels

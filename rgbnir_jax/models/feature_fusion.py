@@ -23,16 +23,14 @@ from rgbnir_jax.models.raft_stereo import ContextZqrConvs, normalize_image
 from rgbnir_jax.models.refinement import Encoding, context_state, init_pass
 from rgbnir_jax.models.residual import ResidualHead
 from rgbnir_jax.models.update import BasicMultiUpdateBlock
+from rgbnir_jax.ops import XLA, Kernels
 
 
 def _fuse(fusion: nn.Module, rgb: jax.Array, nir: jax.Array) -> jax.Array:
     return fusion(rgb, nir)
 
 
-# A gradient recomputes the fusion rather than keeping its residuals (float32 batch-norm inputs, attention
-# maps: 70 MB of the 160 x 352 bfloat16 train step's peak, 1.23 -> 1.16 GB); its 1x1 convolutions are cheap
-# to run again (the step's time unchanged).  Without a gradient it is the plain call.
-_fuse_recomputed = nn.remat(_fuse)
+_fuse_recomputed = nn.remat(_fuse)  # without a gradient this is the plain call
 
 
 class RAFTStereoFusion(nn.Module):
@@ -41,13 +39,22 @@ class RAFTStereoFusion(nn.Module):
     `fusion_stats` chooses how the fusion's batch norms normalise: "batch" (the release: statistics over all
     2N feature maps, so a sample's result depends on the rest of the batch) or "sample" (per stereo pair;
     identical to "batch" for N = 1).  See `rgbnir_jax.models.attention`.
+
+    Memory and speed knobs (the same values): `kernels`, the kernel set (`rgbnir_jax.ops`);
+    `per_image_encoder`, fnet encodes one image at a time (`BasicEncoder.per_sample`: the trainer's choice
+    for its frozen encoder); `stem_dtype`, the precision of fnet's full-resolution layers (fnet is frozen
+    and only runs forward, the release's `freeze_raft`); `remat_fusion`, a gradient recomputes the fusion
+    instead of keeping its float32 residuals (its 1x1 convolutions are cheap to run again).
     """
 
     config: FeatureFusionConfig = FeatureFusionConfig()
     dtype: Any = jnp.float32
     train: bool = False
     fusion_stats: str = "batch"
-    per_image_encoder: bool = False  # `BasicEncoder.per_sample` for fnet (the trainer sets it: less memory)
+    per_image_encoder: bool = False
+    kernels: Kernels = XLA
+    stem_dtype: Any = jnp.float32
+    remat_fusion: bool = True
 
     @property
     def schedule(self) -> tuple[str, ...]:
@@ -55,21 +62,18 @@ class RAFTStereoFusion(nn.Module):
 
     def setup(self):
         cfg = self.config
-        dims = cfg.hidden_dims
-        # fnet is frozen and fed images (the release's `freeze_raft`), so it only runs forward: its
-        # full-resolution layers in float32 (`BasicEncoder.stem_dtype`)
+        dims, dk = cfg.hidden_dims, dict(dtype=self.dtype, kernels=self.kernels)
         enc = dict(output_dim=256, norm_fn="instance", downsample=cfg.n_downsample, train=self.train,
-                   dtype=self.dtype, stem_dtype=jnp.float32)
-        self.fnet = BasicEncoder(**enc, per_sample=self.per_image_encoder)
+                   stem_dtype=self.stem_dtype, per_sample=self.per_image_encoder, **dk)
+        self.fnet = BasicEncoder(**enc)
         if not cfg.shared_fusion:
-            self.fnet_nir = BasicEncoder(**enc, per_sample=self.per_image_encoder)
-        self.fusion = make_fusion(cfg.fusion, 256, stats=self.fusion_stats, views=2, dtype=self.dtype,
-                                  module_name=None)
-        self.conv_pyramid = ResidualHead(128, self.dtype)
+            self.fnet_nir = BasicEncoder(**enc)
+        self.fusion = make_fusion(cfg.fusion, 256, stats=self.fusion_stats, views=2, module_name=None, **dk)
+        self.conv_pyramid = ResidualHead(128, **dk)
         self.cnet = MultiBasicEncoder(output_dim=(dims, dims), norm_fn=cfg.context_norm, train=self.train,
-                                      dtype=self.dtype, stem=False)
-        self.update_block = BasicMultiUpdateBlock(dims, cfg.n_gru_layers, cfg.n_downsample, self.dtype)
-        self.context_zqr_convs = ContextZqrConvs(dims, cfg.n_gru_layers, self.dtype)
+                                      stem=False, **dk)
+        self.update_block = BasicMultiUpdateBlock(dims, cfg.n_gru_layers, cfg.n_downsample, **dk)
+        self.context_zqr_convs = ContextZqrConvs(dims, cfg.n_gru_layers, **dk)
 
     def encode(self, rgb_left, rgb_right, nir_left, nir_right) -> Encoding:
         """Features and the initial GRU state.
@@ -87,7 +91,7 @@ class RAFTStereoFusion(nn.Module):
             f_rgb, f_nir = jnp.split(self.fnet(jnp.concatenate([rgb, nir], 0)), 2, axis=0)
         else:
             f_rgb, f_nir = self.fnet(rgb), self.fnet_nir(nir)
-        fused = _fuse_recomputed(self.fusion, f_rgb, f_nir)  # batch [left_0..left_{N-1}, right_0..right_{N-1}]
+        fused = (_fuse_recomputed if self.remat_fusion else _fuse)(self.fusion, f_rgb, f_nir)  # batch [left_0..left_{N-1}, right_0..right_{N-1}]
         levels = self.cnet(self.conv_pyramid(fused[:n]), num_layers=cfg.n_gru_layers)
         all_maps = {"fusion": fused, "nir": f_nir, "rgb": f_rgb}
         fmaps = {v: (all_maps[v][:n], all_maps[v][n:]) for v in cfg.volumes}

@@ -22,6 +22,7 @@ import numpy as np
 from rgbnir_jax.models.attention import BAFF
 from rgbnir_jax.models.encoders import BasicEncoder
 from rgbnir_jax.models.layers import conv2d
+from rgbnir_jax.ops import XLA, Kernels
 from rgbnir_jax.models.raft_stereo import normalize_image
 from rgbnir_jax.models.residual import ResidualBlock
 
@@ -52,12 +53,14 @@ class ChannelReduction(nn.Module):
     """`channel_reduction`: ResidualBlock(256, 128, group), ResidualBlock(128, 64, group), conv3x3 -> 2, relu."""
 
     dtype: Any = jnp.float32
+    kernels: Kernels = XLA
 
     @nn.compact
     def __call__(self, x):
-        x = ResidualBlock(256, 128, "group", dtype=self.dtype, name="0")(x)
-        x = ResidualBlock(128, 64, "group", dtype=self.dtype, name="1")(x)
-        return nn.relu(conv2d(2, 3, dtype=self.dtype, name="2")(x))
+        dk = dict(dtype=self.dtype, kernels=self.kernels)
+        x = ResidualBlock(256, 128, "group", **dk, name="0")(x)
+        x = ResidualBlock(128, 64, "group", **dk, name="1")(x)
+        return nn.relu(conv2d(2, 3, **dk, name="2")(x))
 
 
 class HSVNet(nn.Module):
@@ -70,13 +73,14 @@ class HSVNet(nn.Module):
 
     dtype: Any = jnp.float32
     fusion_stats: str = "batch"
+    kernels: Kernels = XLA
+    stem_dtype: Any = jnp.float32  # the frozen encoder's full-resolution layers (`BasicEncoder.stem_dtype`)
 
     def setup(self):
-        # frozen and fed images, it only runs forward: its full-resolution layers in float32 (`stem_dtype`)
         self.encoder = BasicEncoder(output_dim=256, norm_fn="batch", downsample=2, dtype=self.dtype,
-                                    stem_dtype=jnp.float32)
-        self.fusion = BAFF(256, 4, self.fusion_stats, 1, self.dtype)
-        self.channel_reduction = ChannelReduction(self.dtype)
+                                    stem_dtype=self.stem_dtype, kernels=self.kernels)
+        self.fusion = BAFF(256, 4, self.fusion_stats, 1, self.dtype, self.kernels)
+        self.channel_reduction = ChannelReduction(self.dtype, self.kernels)
 
     def weights(self, rgb, nir):
         """The two blending weights at full resolution: (N, H, W, 2) float32 in [0.5, 1).

@@ -17,6 +17,7 @@ from rgbnir_jax.models.layers import conv2d
 from rgbnir_jax.models.refinement import Encoding, context_state, init_pass
 from rgbnir_jax.models.residual import ResidualHead
 from rgbnir_jax.models.update import BasicMultiUpdateBlock
+from rgbnir_jax.ops import XLA, Kernels
 
 
 class ContextZqrConvs(nn.Module):
@@ -25,12 +26,13 @@ class ContextZqrConvs(nn.Module):
     hidden_dims: tuple[int, ...]
     n_gru_layers: int
     dtype: Any = jnp.float32
+    kernels: Kernels = XLA
 
     @nn.compact
     def __call__(self, inp_list):
         out = []
         for i, x in enumerate(inp_list[: self.n_gru_layers]):
-            y = conv2d(3 * self.hidden_dims[i], 3, dtype=self.dtype, name=str(i))(x)
+            y = conv2d(3 * self.hidden_dims[i], 3, dtype=self.dtype, kernels=self.kernels, name=str(i))(x)
             out.append(tuple(jnp.split(y, 3, axis=-1)))
         return out
 
@@ -43,26 +45,28 @@ def normalize_image(image: jax.Array) -> jax.Array:
 class RAFTStereo(nn.Module):
     """The network's parameters and its encoder; images are NHWC in 0..255.
 
-    Call the module (`init`) to create every parameter the configuration uses.
+    Call the module (`init`) to create every parameter the configuration uses.  `kernels`: the kernel set
+    its layers call (`rgbnir_jax.ops`; the same values with every set).
     """
 
     config: RAFTStereoConfig
     dtype: Any = jnp.float32
     train: bool = False
+    kernels: Kernels = XLA
     schedule = ("image",)  # one correlation volume, of the two images' features
 
     def setup(self):
         cfg = self.config
-        dims = cfg.hidden_dims
+        dims, dk = cfg.hidden_dims, dict(dtype=self.dtype, kernels=self.kernels)
         self.cnet = MultiBasicEncoder(output_dim=(dims, dims), norm_fn=cfg.context_norm,
-                                      downsample=cfg.n_downsample, train=self.train, dtype=self.dtype)
-        self.update_block = BasicMultiUpdateBlock(dims, cfg.n_gru_layers, cfg.n_downsample, self.dtype)
-        self.context_zqr_convs = ContextZqrConvs(dims, cfg.n_gru_layers, self.dtype)
+                                      downsample=cfg.n_downsample, train=self.train, **dk)
+        self.update_block = BasicMultiUpdateBlock(dims, cfg.n_gru_layers, cfg.n_downsample, **dk)
+        self.context_zqr_convs = ContextZqrConvs(dims, cfg.n_gru_layers, **dk)
         if cfg.shared_backbone:
-            self.conv2 = ResidualHead(256, self.dtype)
+            self.conv2 = ResidualHead(256, **dk)
         else:
             self.fnet = BasicEncoder(output_dim=256, norm_fn="instance", downsample=cfg.n_downsample,
-                                     train=self.train, dtype=self.dtype)
+                                     train=self.train, **dk)
 
     def encode(self, image1: jax.Array, image2: jax.Array) -> Encoding:
         """Features and the initial GRU state from (N, H, W, 3) images in 0..255.

@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 
 from rgbnir_jax.models.layers import conv2d, norm2d
+from rgbnir_jax.ops import XLA, Kernels
 
 
 class ResidualBlock(nn.Module):
@@ -25,18 +26,18 @@ class ResidualBlock(nn.Module):
     train: bool = False
     dtype: Any = jnp.float32
     init: str = "torch"  # the convolutions' weight initialisation (`rgbnir_jax.models.init`)
+    kernels: Kernels = XLA
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
-        norm = lambda name: norm2d(self.norm_fn, groups=self.planes // 8, train=self.train, dtype=self.dtype,
-                                   name=name)
-        y = conv2d(self.planes, 3, stride=self.stride, dtype=self.dtype, init=self.init, name="conv1")(x)
+        dk = dict(dtype=self.dtype, kernels=self.kernels)
+        norm = lambda name: norm2d(self.norm_fn, groups=self.planes // 8, train=self.train, name=name, **dk)
+        y = conv2d(self.planes, 3, stride=self.stride, init=self.init, name="conv1", **dk)(x)
         y = nn.relu(norm("norm1")(y))
-        y = conv2d(self.planes, 3, dtype=self.dtype, init=self.init, name="conv2")(y)
+        y = conv2d(self.planes, 3, init=self.init, name="conv2", **dk)(y)
         y = nn.relu(norm("norm2")(y))
         if self.stride != 1 or self.in_planes != self.planes:
-            x = conv2d(self.planes, 1, stride=self.stride, dtype=self.dtype, init=self.init,
-                       name="downsample.0")(x)
+            x = conv2d(self.planes, 1, stride=self.stride, init=self.init, name="downsample.0", **dk)(x)
             x = norm("norm3")(x)
         return nn.relu(x + y)
 
@@ -47,9 +48,10 @@ class ResidualHead(nn.Module):
 
     features: int
     dtype: Any = jnp.float32
+    kernels: Kernels = XLA
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         c = x.shape[-1]
-        x = ResidualBlock(c, c, "instance", 1, dtype=self.dtype, name="0")(x)
-        return conv2d(self.features, 3, dtype=self.dtype, name="1")(x)
+        x = ResidualBlock(c, c, "instance", 1, dtype=self.dtype, kernels=self.kernels, name="0")(x)
+        return conv2d(self.features, 3, dtype=self.dtype, kernels=self.kernels, name="1")(x)

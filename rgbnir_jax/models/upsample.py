@@ -52,10 +52,9 @@ def convex_upsample(flow: jax.Array, mask: jax.Array, factor: int) -> jax.Array:
     Returns:
       (N, h * factor, w * factor) flow in full-resolution pixels.
 
-    The softmax over the 9 neighbours and the weighted sum are written out over the 9 slices (max, exp,
-    sums of 9 terms): elementwise work that XLA fuses, forward and backward, where the softmax's reductions
-    over a middle axis ran as separate, slow reduce kernels in the backward (0.6 s of an 11 s train step at
-    320 x 720 on the 2-core Xeon).  The max is a stop-gradient shift, which changes no value or gradient.
+    The softmax over the 9 neighbours and the weighted sum are written out over the 9 slices: elementwise
+    work XLA fuses forward and backward (a softmax over a middle axis ran as separate reduce kernels in the
+    backward).  The max is a stop-gradient shift, which changes no value or gradient.
     """
     n, h, w = flow.shape
     logits = mask.astype(jnp.float32).reshape(n, h, w, 9, factor * factor)

@@ -11,17 +11,20 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import pathlib
+import re
+import warnings
 
 import ml_collections
 
 from rgbnir_jax.contract import COMPUTE_DTYPES
 from rgbnir_jax.data.released import SUPERVISION
 from rgbnir_jax.models.attention import STATS_MODES
-from rgbnir_jax.models.config import FeatureFusionConfig, RAFTStereoConfig
+from rgbnir_jax.inference.registry import KINDS, model_kind
+from rgbnir_jax.ops import KERNEL_SETS
 
 __all__ = ["base_config", "procedural_source", "folder_source", "validate", "TASKS", "architecture"]
 
-TASKS = ("raft_stereo", "feature_fusion", "image_fusion")
+TASKS = KINDS  # one task per model kind (rgbnir_jax.inference.registry)
 
 
 def procedural_source(*, num_scenes: int = 64, height: int = 64, width: int = 96, seed: int = 0,
@@ -63,13 +66,18 @@ def base_config(task: str) -> ml_collections.ConfigDict:
     c = ml_collections.ConfigDict()
     c.task = task
     # every field of the architecture with its default, so that any of them can be overridden from the flags
-    arch = FeatureFusionConfig if task == "feature_fusion" else RAFTStereoConfig
+    arch = model_kind(task).training_config_type
     c.model = ml_collections.ConfigDict({f.name: f.default for f in dataclasses.fields(arch)})
     c.init_checkpoint = ""            # .pth / .npz / .safetensors / orbax dir of the trained model, or fresh
     c.allow_random_init = False       # configs that freeze pretrained parts refuse to start from random weights
     c.frozen = ()                     # regexes of parameter paths that do not train
     c.trainable = ()                  # if given, only matching parameters train
-    c.compute_dtype = "float32"       # or bfloat16 (mixed precision: float32 parameters and losses)
+    c.compute_dtype = "float32"       # bfloat16: mixed precision (float32 parameters and losses); auto: bfloat16
+                                      # where it is faster (an accelerator, a CPU with AMX), else float32
+    c.kernels = "auto"                # the kernel set (rgbnir_jax.ops): auto = cpu on the CPU backend, else xla
+    # memory knobs, the same values: fnet one image at a time (for a frozen fnet), the precision of the frozen
+    # encoders' full-resolution layers ("float32" or "compute"), the feature fusion recomputed in the backward
+    c.memory = ml_collections.ConfigDict(dict(per_image_encoder=False, stem_dtype="float32", remat_fusion=True))
     c.train_iters = 22                # refinement iterations in training
     c.num_steps = 200_000
     c.batch_size = 8                  # global batch (all devices, all processes)
@@ -126,8 +134,8 @@ def _check_source(spec, name: str) -> None:
 
 
 def architecture(cfg):
-    """The task's architecture config from `cfg.model` (RAFTStereoConfig, or FeatureFusionConfig)."""
-    kind = FeatureFusionConfig if cfg.task == "feature_fusion" else RAFTStereoConfig
+    """The task's architecture config from `cfg.model` (the registry's `training_config_type`)."""
+    kind = model_kind(cfg.task).training_config_type
     fields = kind.__dataclass_fields__
     unknown = sorted(set(cfg.model.keys()) - set(fields))
     if unknown:
@@ -150,12 +158,17 @@ def validate(cfg, *, check_paths: bool = True) -> None:
         if int(cfg[key]) < 1:
             raise ValueError(f"config.{key} must be a positive integer, got {cfg[key]}")
     section = cfg[cfg.task]
-    checks = [("compute_dtype", cfg.compute_dtype, COMPUTE_DTYPES),
+    checks = [("compute_dtype", cfg.compute_dtype, COMPUTE_DTYPES), ("kernels", cfg.kernels, KERNEL_SETS),
+              ("memory.stem_dtype", cfg.memory.stem_dtype, ("float32", "compute")),
               (f"{cfg.task}.modality", section.get("modality", "rgb"), ("rgb", "nir")),
               (f"{cfg.task}.fusion_stats", section.get("fusion_stats", "batch"), STATS_MODES)]
     for name, value, choices in checks:
         if value not in choices:
             raise ValueError(f"config.{name} must be one of {choices}, got {value!r}")
+    if cfg.memory.per_image_encoder and not any(re.search(p, "fnet/conv1/kernel") for p in cfg.frozen):
+        warnings.warn("config.memory.per_image_encoder with a trained fnet: its weight gradients inside the "
+                      "per-image loop are slow on the CPU; it is meant for a frozen fnet (config.frozen)",
+                      stacklevel=2)
     if cfg.batch_size % cfg.accum_steps:
         raise ValueError(f"config.batch_size {cfg.batch_size} is not a multiple of accum_steps {cfg.accum_steps}")
     factor = architecture(cfg).downsample_factor

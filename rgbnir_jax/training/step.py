@@ -19,7 +19,7 @@ def frozen_constant(loss_fn: Callable, labels: Any) -> Callable:
     """`loss_fn` with the frozen parameters behind `stop_gradient`: JAX then differentiates only through what
     the trainable ones reach (their gradients are zeros), so no frozen layer's weight gradient, and no
     activation kept only for one, is ever traced (the refinement loop with a frozen update block stores none
-    of its convolution inputs; see `rgbnir_jax.models.conv_vjp`)."""
+    of its convolution inputs; see `rgbnir_jax.ops.cpu_conv`)."""
 
     def wrapped(params, *args):
         params = jax.tree_util.tree_map(lambda p, l: p if l == TRAINABLE else jax.lax.stop_gradient(p),

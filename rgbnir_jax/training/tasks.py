@@ -11,7 +11,7 @@ Batch norms run on their running statistics (frozen BN, the recipe), so `model_s
 from __future__ import annotations
 
 import dataclasses
-import re
+import sys
 from typing import Any, Callable
 
 import jax.numpy as jnp
@@ -21,10 +21,12 @@ from rgbnir_jax.fusion.learned import image_fusion_forward
 from rgbnir_jax.inference import load_feature_fusion_model, load_image_fusion_model, load_stereo_model
 from rgbnir_jax.inference.programs import build_module
 from rgbnir_jax.models.refinement import stereo_forward
+from rgbnir_jax.inference.registry import model_kind
+from rgbnir_jax.ops import compute_dtype as resolve_dtype, kernel_set
 from rgbnir_jax.training import losses
 from rgbnir_jax.training.config import architecture
 
-__all__ = ["Task", "make_task", "TASKS"]
+__all__ = ["Task", "make_task", "build"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,7 +64,7 @@ def _as_rgb(x):
 def raft_stereo_task(cfg) -> Task:
     """RAFT-Stereo fine-tuning on `cfg.raft_stereo.modality` ('rgb' or 'nir', NIR repeated to 3 channels)."""
     arch = architecture(cfg)
-    model = build_module("raft_stereo", arch, compute_dtype=cfg.compute_dtype)
+    model = build("raft_stereo", arch, cfg)
     modality = cfg.raft_stereo.modality
 
     def init():
@@ -80,11 +82,8 @@ def raft_stereo_task(cfg) -> Task:
 def feature_fusion_task(cfg) -> Task:
     """The paper's feature-fusion stereo network on RGB and NIR stereo pairs."""
     arch = architecture(cfg)
-    # a frozen fnet (the recipe) encodes one image at a time: full-resolution activations for 1 of the 4 N
-    # images; a trained one would be slow so (rgbnir_jax.models.encoders.BasicEncoder)
-    frozen_fnet = any(re.search(p, "fnet/conv1/kernel") for p in cfg.frozen)
-    model = build_module("feature_fusion", arch, compute_dtype=cfg.compute_dtype,
-                         fusion_stats=cfg.feature_fusion.fusion_stats, per_image_encoder=frozen_fnet)
+    model = build("feature_fusion", arch, cfg, fusion_stats=cfg.feature_fusion.fusion_stats,
+                  per_image_encoder=cfg.memory.per_image_encoder, remat_fusion=cfg.memory.remat_fusion)
 
     def init():
         return load_feature_fusion_model(cfg.init_checkpoint or None, arch, seed=cfg.seed).variables
@@ -101,9 +100,9 @@ def image_fusion_task(cfg) -> Task:
     rendered from, plus the disparity loss of a frozen RAFT-Stereo run on the fused pair.  Parameters live
     under `fusion/...` and `stereo/...`."""
     section = cfg.image_fusion
-    fusion = build_module("image_fusion", None, compute_dtype=cfg.compute_dtype, fusion_stats=section.fusion_stats)
+    fusion = build("image_fusion", None, cfg, fusion_stats=section.fusion_stats)
     arch = architecture(cfg)
-    stereo = build_module("raft_stereo", arch, compute_dtype=cfg.compute_dtype)
+    stereo = build("raft_stereo", arch, cfg)
 
     def init():
         f = load_image_fusion_model(cfg.init_checkpoint or None, seed=cfg.seed).variables
@@ -127,9 +126,19 @@ def image_fusion_task(cfg) -> Task:
     return Task(init, loss_fn)
 
 
-TASKS = {"raft_stereo": raft_stereo_task, "feature_fusion": feature_fusion_task, "image_fusion": image_fusion_task}
+def build(kind: str, arch: Any, cfg, **options):
+    """The flax module of `kind` in the config's precision and kernel set (and, for the networks with a
+    frozen full-resolution encoder, `cfg.memory.stem_dtype`)."""
+    dtype = resolve_dtype(cfg.compute_dtype)
+    if kind != "raft_stereo":
+        options["stem_dtype"] = jnp.float32 if cfg.memory.stem_dtype == "float32" else jnp.dtype(dtype)
+    return build_module(kind, arch, compute_dtype=dtype, kernels=cfg.kernels, **options)
 
 
 def make_task(cfg) -> Task:
-    """The task of a validated config (`rgbnir_jax.training.config.validate`)."""
-    return TASKS[cfg.task](cfg)
+    """The task of a validated config (`rgbnir_jax.training.config.validate`), from the model registry;
+    says on stderr which precision and kernels the machine got."""
+    dtype, kernels = resolve_dtype(cfg.compute_dtype), kernel_set(cfg.kernels)
+    print(f"{cfg.task}: compute_dtype {dtype}" + (" (auto)" if cfg.compute_dtype == "auto" else "")
+          + f", kernels {kernels.name} ({kernels.formulation})", file=sys.stderr)
+    return model_kind(cfg.task).task()(cfg)

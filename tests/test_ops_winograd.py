@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from rgbnir_jax.models.layers import conv_nhwc
-from rgbnir_jax.models.winograd import winograd_conv3x3, winograd_matrices
+from rgbnir_jax.ops.winograd import winograd_conv3x3, winograd_matrices
 
 
 def _inputs(shape, cout, seed=0):
@@ -64,7 +64,7 @@ def test_bfloat16_matches_conv(shape, cout):
     assert y.dtype == jnp.bfloat16 and y.shape == ref.shape
     scale = float(np.abs(ref).max())
     np.testing.assert_allclose(np.asarray(y.astype(jnp.float32)), ref, atol=2e-2 * scale, rtol=0)
-    # no worse than the project's own bfloat16 path (9 shifted products) by more than a small margin
+    # no worse than XLA's own bfloat16 convolution by more than a small margin
     direct = np.asarray(conv_nhwc(xb, k, b, stride=1, padding=1).astype(jnp.float32))
     assert np.abs(np.asarray(y.astype(jnp.float32)) - ref).max() <= 2 * np.abs(direct - ref).max() + 1e-6
 

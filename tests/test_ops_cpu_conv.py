@@ -1,4 +1,5 @@
-"""`rgbnir_jax.models.conv_vjp.conv2d`: XLA's convolution forward, hand-written gradients that equal autodiff's."""
+"""`rgbnir_jax.ops.cpu_conv.conv2d` (the cpu kernels' convolution, AMX formulations on): XLA's convolution
+forward, hand-written gradients that equal autodiff's."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import numpy as np
 import pytest
 from jax.test_util import check_grads
 
-from rgbnir_jax.models import conv_vjp
+from rgbnir_jax.ops import cpu_conv
 from tolerance import BFLOAT16_REL, assert_close
 
 DN = ("NHWC", "HWIO", "NHWC")
@@ -48,7 +49,7 @@ CASES = [  # (x shape, kernel size, cout, stride, padding)
 @pytest.mark.parametrize("shape,k,cout,stride,padding", CASES)
 def test_forward_is_xla_convolution(shape, k, cout, stride, padding):
     x, w = _inputs(shape, k, cout)
-    y = conv_vjp.conv2d(x, w, stride, padding)
+    y = cpu_conv.conv2d(x, w, stride, padding)
     np.testing.assert_array_equal(np.asarray(y), np.asarray(_plain(x, w, stride, padding)))
 
 
@@ -58,7 +59,7 @@ def test_gradients_match_autodiff(shape, k, cout, stride, padding):
     out_shape = jax.eval_shape(lambda: _plain(x, w, stride, padding)).shape
     g = jnp.asarray(np.random.default_rng(2).standard_normal(out_shape).astype(np.float32))
     loss = lambda f: (lambda x, w: jnp.sum(f(x, w, stride, padding) * g))
-    ours = jax.jit(jax.grad(loss(conv_vjp.conv2d), argnums=(0, 1)))(x, w)
+    ours = jax.jit(jax.grad(loss(cpu_conv.conv2d), argnums=(0, 1)))(x, w)
     ref = jax.jit(jax.grad(loss(_plain), argnums=(0, 1)))(x, w)
     for a, b in zip(ours, ref):
         assert a.shape == b.shape and a.dtype == b.dtype
@@ -70,7 +71,7 @@ def test_gradients_finite_differences(shape, k, cout, stride, padding):
     x, w = _inputs(shape, k, cout, seed=3, dtype=np.float64)
     with jax.enable_x64(True):
         x, w = jnp.asarray(x, jnp.float64), jnp.asarray(w, jnp.float64)
-        check_grads(lambda x, w: conv_vjp.conv2d(x, w, stride, padding), (x, w), order=1, modes=("rev",),
+        check_grads(lambda x, w: cpu_conv.conv2d(x, w, stride, padding), (x, w), order=1, modes=("rev",),
                     atol=1e-6, rtol=1e-6)
 
 
@@ -85,46 +86,21 @@ def test_gradients_inside_scan_and_only_needed_ones():
             return jnp.sum(jax.lax.scan(body, x, None, length=3)[0] ** 2)
         return jax.jit(jax.value_and_grad(loss))(x)
 
-    (l1, g1), (l2, g2) = run(conv_vjp.conv2d), run(_plain)
+    (l1, g1), (l2, g2) = run(cpu_conv.conv2d), run(_plain)
     assert_close(l1, l2)
     assert_close(g1, g2)
-
-
-def test_input_gradient_is_a_forward_convolution_in_a_loop():
-    """The backward loop's convolution has the forward layout (01io kernel), never the transposed 01oi one."""
-    x, w = _inputs((1, 10, 12, 8), 3, 8, seed=5)
-
-    def loss(x):
-        def body(h, _):
-            return jnp.tanh(conv_vjp.conv2d(h, w, 1, 1)), None
-        return jnp.sum(jax.lax.scan(body, x, None, length=2)[0])
-
-    hlo = jax.jit(jax.grad(loss)).lower(x).compile().as_text()
-    assert "01oi" not in hlo
 
 
 @pytest.mark.parametrize("cin", [4, 96])
 def test_bfloat16_gradients_dtype(cin):
     x, w = _inputs((1, 6, 6, cin), 3, 4, seed=6)
     x, w = x.astype(jnp.bfloat16), w.astype(jnp.bfloat16)
-    gx, gw = jax.grad(lambda x, w: jnp.sum(conv_vjp.conv2d(x, w, 1, 1).astype(jnp.float32)), argnums=(0, 1))(x, w)
+    gx, gw = jax.grad(lambda x, w: jnp.sum(cpu_conv.conv2d(x, w, 1, 1).astype(jnp.float32)), argnums=(0, 1))(x, w)
     assert gx.dtype == jnp.bfloat16 and gw.dtype == jnp.bfloat16
     rx, rw = jax.grad(lambda x, w: jnp.sum(_plain(x.astype(jnp.float32), w.astype(jnp.float32), 1, 1)),
                       argnums=(0, 1))(x, w)
     assert_close(gx, rx, rel=BFLOAT16_REL)
     assert_close(gw, rw, rel=BFLOAT16_REL)
-
-
-def test_bfloat16_weight_gradient_products_are_canonical():
-    """The per-tap weight gradient multiplies (Cout, P) x (P, Cin): no product contracts both operands' leading
-    axis.  Written as window^T @ g, XLA's CPU backend had no bfloat16 kernel for it, widened all nine windows to
-    float32 and built them early in the forward pass (3-5x slower, 0.24 GB of the 160 x 352 step's peak)."""
-    x, w = _inputs((1, 12, 16, 128), 3, 128, seed=9)
-    x, w = x.astype(jnp.bfloat16), w.astype(jnp.bfloat16)
-    grad = jax.jit(jax.grad(lambda w, x: jnp.sum(conv_vjp.conv2d(x, w, 1, 1).astype(jnp.float32))))
-    dots = [line for line in grad.lower(w, x).compile().as_text().splitlines() if " dot(" in line]
-    assert len(dots) == 9
-    assert not [d for d in dots if "lhs_contracting_dims={0}" in d and "rhs_contracting_dims={0}" in d], dots[0]
 
 
 @pytest.mark.parametrize("shape,k,cout,stride,padding", [CASES[i] for i in (0, 6, 8, 12)])
@@ -140,7 +116,7 @@ def test_one_sided_gradients(shape, k, cout, stride, padding, wrt):
             return jax.jit(jax.grad(lambda x: jnp.sum(jnp.sin(f(x, w, stride, padding)) * g)))(x)
         return jax.jit(jax.grad(lambda w: jnp.sum(jnp.sin(f(x, w, stride, padding)) * g)))(w)
 
-    assert_close(grad(conv_vjp.conv2d), grad(_plain))
+    assert_close(grad(cpu_conv.conv2d), grad(_plain))
 
 
 def test_frozen_kernel_keeps_no_input_residual():
@@ -152,14 +128,14 @@ def test_frozen_kernel_keeps_no_input_residual():
             return conv(h, w, 1, 1) * 0.5, None
         return jnp.sum(jax.lax.scan(body, x, None, length=4)[0])
 
-    value, vjp = jax.vjp(lambda x: loss(x, conv_vjp.conv2d), x)
+    value, vjp = jax.vjp(lambda x: loss(x, cpu_conv.conv2d), x)
     stacked = [r for r in jax.tree_util.tree_leaves(vjp) if getattr(r, "shape", ())[:1] == (4,)]
     assert not stacked, [r.shape for r in stacked]
     ref = jax.grad(lambda x: loss(x, _plain))(x)
     assert_close(vjp(jnp.ones_like(value))[0], ref)
 
     # and the kernel differentiated too: then every iteration's input is kept (for the weight gradient)
-    _, vjp_w = jax.vjp(lambda x, w: jnp.sum(jax.lax.scan(lambda h, _: (conv_vjp.conv2d(h, w, 1, 1) * 0.5, None), x,
+    _, vjp_w = jax.vjp(lambda x, w: jnp.sum(jax.lax.scan(lambda h, _: (cpu_conv.conv2d(h, w, 1, 1) * 0.5, None), x,
                                                           None, length=4)[0]), x, w)
     assert any(getattr(r, "shape", ()) == (4, 1, 16, 16, 8) for r in jax.tree_util.tree_leaves(vjp_w))
 
@@ -181,20 +157,18 @@ def test_bfloat16_paths_forward_and_gradients(shape, k, cout, padding, path):
     x, w = _inputs(shape, k, cout, seed=10)
     x, w = x.astype(jnp.bfloat16), w.astype(jnp.bfloat16)
     x32, w32 = x.astype(jnp.float32), w.astype(jnp.float32)
-    y = conv_vjp.conv2d(x, w, 1, padding)
+    y = cpu_conv.conv2d(x, w, 1, padding)
     ref = _plain(x32, w32, 1, padding)
     assert y.dtype == jnp.bfloat16 and y.shape == ref.shape
-    scale = float(jnp.max(jnp.abs(ref)))
-    np.testing.assert_allclose(np.asarray(y, np.float32), np.asarray(ref), atol=2e-2 * scale)
+    assert_close(y, ref, rel=BFLOAT16_REL)
 
     g = jnp.asarray(np.random.default_rng(11).standard_normal(ref.shape).astype(np.float32))
-    gx, gw = jax.jit(jax.grad(lambda x, w: jnp.sum(conv_vjp.conv2d(x, w, 1, padding).astype(jnp.float32) * g),
+    gx, gw = jax.jit(jax.grad(lambda x, w: jnp.sum(cpu_conv.conv2d(x, w, 1, padding).astype(jnp.float32) * g),
                               argnums=(0, 1)))(x, w)
     rx, rw = jax.grad(lambda x, w: jnp.sum(_plain(x, w, 1, padding) * g), argnums=(0, 1))(x32, w32)
     assert gx.dtype == jnp.bfloat16 and gw.dtype == jnp.bfloat16
     for ours, want in ((gx, rx), (gw, rw)):
-        np.testing.assert_allclose(np.asarray(ours, np.float32), np.asarray(want),
-                                   atol=2e-2 * float(jnp.max(jnp.abs(want))))
+        assert_close(ours, want, rel=BFLOAT16_REL)
 
 
 @pytest.mark.parametrize("shape,k,cout,stride,padding", [((1, 24, 30, 64), 3, 96, 2, 1),
@@ -207,19 +181,18 @@ def test_bfloat16_strided_gradients(shape, k, cout, stride, padding):
     x32, w32 = x.astype(jnp.float32), w.astype(jnp.float32)
     out_shape = jax.eval_shape(lambda: _plain(x32, w32, stride, padding)).shape
     g = jnp.asarray(np.random.default_rng(14).standard_normal(out_shape).astype(np.float32))
-    gx, gw = jax.jit(jax.grad(lambda x, w: jnp.sum(conv_vjp.conv2d(x, w, stride, padding).astype(jnp.float32) * g),
+    gx, gw = jax.jit(jax.grad(lambda x, w: jnp.sum(cpu_conv.conv2d(x, w, stride, padding).astype(jnp.float32) * g),
                               argnums=(0, 1)))(x, w)
     rx, rw = jax.grad(lambda x, w: jnp.sum(_plain(x, w, stride, padding) * g), argnums=(0, 1))(x32, w32)
     assert gx.dtype == jnp.bfloat16 and gw.dtype == jnp.bfloat16
     for ours, want in ((gx, rx), (gw, rw)):
-        np.testing.assert_allclose(np.asarray(ours, np.float32), np.asarray(want),
-                                   atol=2e-2 * float(jnp.max(jnp.abs(want))))
+        assert_close(ours, want, rel=BFLOAT16_REL)
 
 
 def test_strided_gradient_keeps_no_input_for_the_input_gradient():
     """With the kernel frozen, a stride-2 convolution's input gradient needs no copy of x (JAX's rule did)."""
     x, w = _inputs((1, 16, 16, 8), 3, 8, seed=15)
-    _, vjp = jax.vjp(lambda x: conv_vjp.conv2d(x, w, 2, 1), x)
+    _, vjp = jax.vjp(lambda x: cpu_conv.conv2d(x, w, 2, 1), x)
     assert not [r for r in jax.tree_util.tree_leaves(vjp) if getattr(r, "shape", None) == x.shape]
 
 
@@ -229,11 +202,10 @@ def test_bfloat16_gradients_equal_autodiff_of_the_same_forward():
     x, w = _inputs((1, 36, 60, 64), 3, 16, seed=12)
     x, w = x.astype(jnp.bfloat16), w.astype(jnp.bfloat16)
     loss = lambda f: (lambda x, w: jnp.sum(jnp.sin(f(x, w, 1, 1).astype(jnp.float32))))
-    ours = jax.jit(jax.grad(loss(conv_vjp.conv2d), argnums=(0, 1)))(x, w)
-    auto = jax.jit(jax.grad(loss(conv_vjp.forward_conv), argnums=(0, 1)))(x, w)
+    ours = jax.jit(jax.grad(loss(cpu_conv.conv2d), argnums=(0, 1)))(x, w)
+    auto = jax.jit(jax.grad(loss(cpu_conv.forward_conv), argnums=(0, 1)))(x, w)
     for a, b in zip(ours, auto):
-        b = np.asarray(b, np.float32)
-        np.testing.assert_allclose(np.asarray(a, np.float32), b, atol=2e-2 * np.abs(b).max())
+        assert_close(a, b, rel=BFLOAT16_REL)
 
 
 def test_bfloat16_inputs_kept_for_the_weight_gradient_are_stacked_as_bits():
@@ -241,7 +213,7 @@ def test_bfloat16_inputs_kept_for_the_weight_gradient_are_stacked_as_bits():
     CPU backend would update a bfloat16 stack through a float32 copy of all of it at every iteration."""
     x, w = _inputs((1, 6, 6, 8), 3, 8, seed=16)
     x, w = x.astype(jnp.bfloat16), w.astype(jnp.bfloat16)
-    loss = lambda x, w: jnp.sum(jax.lax.scan(lambda h, _: (conv_vjp.conv2d(h, w, 1, 1), None), x, None, length=3)[0]
+    loss = lambda x, w: jnp.sum(jax.lax.scan(lambda h, _: (cpu_conv.conv2d(h, w, 1, 1), None), x, None, length=3)[0]
                                 .astype(jnp.float32))
     _, vjp = jax.vjp(loss, x, w)
     stacked = [r for r in jax.tree_util.tree_leaves(vjp) if getattr(r, "shape", ()) == (3, 1, 6, 6, 8)]
@@ -249,5 +221,4 @@ def test_bfloat16_inputs_kept_for_the_weight_gradient_are_stacked_as_bits():
     ours = jax.grad(loss, argnums=(0, 1))(x, w)
     ref = jax.grad(lambda x, w: loss(x.astype(jnp.float32), w.astype(jnp.float32)), argnums=(0, 1))(x, w)
     for a, b in zip(ours, ref):
-        np.testing.assert_allclose(np.asarray(a, np.float32), np.asarray(b, np.float32),
-                                   atol=3e-2 * float(jnp.max(jnp.abs(b.astype(jnp.float32)))))
+        assert_close(a, b, rel=BFLOAT16_REL)

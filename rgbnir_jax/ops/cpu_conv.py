@@ -1,36 +1,25 @@
-"""A 2-D convolution (NHWC, HWIO, symmetric zero padding): the fastest kernel forward, fast kernels backward.
+"""The CPU kernels' 2-D convolution (NHWC, HWIO, symmetric zero padding), with hand-written gradients.
 
-`conv2d(x, kernel, stride, padding)` computes `lax.conv_general_dilated(x, kernel, (stride, stride),
-((padding, padding), (padding, padding)), dimension_numbers=("NHWC", "HWIO", "NHWC"))`.  Its forward is
-`forward_conv`: exactly that call in float32; in bfloat16 a choice of matrix-product formulations (one
-product for 1x1, Winograd F(2x2, 3x3), per-tap products), since XLA's CPU backend multiplies bfloat16
-matrices 4-5x faster than float32 ones on AMX machines but convolves bfloat16 no faster than float32.  Its
-gradients are written by hand, for square kernels and 0 <= padding <= k - 1, so that they run through the
-same fast kernels and JAX never differentiates the formulations themselves:
+`conv2d(x, kernel, stride, padding, bf16_products)` computes `lax.conv_general_dilated(x, kernel, (stride,
+stride), ((padding, padding), (padding, padding)), dimension_numbers=("NHWC", "HWIO", "NHWC"))`.
+
+Forward (`forward_conv`): XLA's convolution; with `bf16_products` (CPUs whose bfloat16 matrix products are
+much faster than their convolutions, i.e. with AMX) bfloat16 stride-1 convolutions run as matrix products
+accumulated in float32: 1x1 as one product, wide 3x3 by Winograd F(2x2, 3x3) (`ops.winograd`), other wide
+ones as one product per tap; narrow full-resolution inputs (memory-bound) through XLA's float32 kernel.
+
+Gradients, for square kernels and 0 <= padding <= k - 1, so that they run through the same fast kernels:
 
   input gradient   stride 1: dx = forward_conv(g, flip_hw(kernel)^T_io, padding k - 1 - padding), again an
-                   NHWC x HWIO stride-1 convolution (in float32 the layout XLA hands to its fast YNNPACK
-                   kernels).  Stride s: per phase of the padded input (s * s of them), a stride-1 convolution
-                   of g by the taps of that phase, interleaved (`strided_input_grad`).
+                   NHWC x HWIO stride-1 convolution.  Stride s: per phase of the padded input (s * s of
+                   them), a stride-1 convolution of g by the taps of that phase, interleaved.
   weight gradient  dW[dy, dx]^T = g^T @ xpad[:, dy:dy + s ho:s, dx:dx + s wo:s] over all N * ho * wo
-                   positions, one matrix product per kernel tap (k * k products of (Cout, P) x (P, Cin))
-                   accumulated in float32.
+                   positions, one (Cout, P) x (P, Cin) product per kernel tap, accumulated in float32.
 
-Why: JAX transposes a convolution into another convolution with the kernel flipped and its I/O dimensions
-relabelled (`dim_labels=b01f_01oi->b01f`).  At top level XLA's layout assignment turns that back into an
-01io kernel and the fast kernels run; inside a `lax.scan` body (the refinement loop's backward) the kernel's
-layout is fixed by the loop and the convolution falls to XLA's generic Eigen path, 3-8x slower than the
-forward convolution of the same size (see `rgbnir_jax/bench/training.py`).  Materialising the flipped,
-transposed kernel in HWIO makes the input gradient a plain forward convolution.  XLA's own weight gradient
-(a convolution with the batch and feature dimensions swapped) is 40-150x slower inside a scan body than the
-per-tap products (2-core Xeon, 40 x 88, float32: 64 -> 64 3x3 127 vs 4.1 ms, 128 -> 128 931 vs 8.2 ms,
-2 -> 64 7x7 15 vs 1.8 ms; bfloat16 alike) and about as fast at top level (float32 64 -> 64 3x3 at 160 x 352:
-146 vs 122 ms, 3 -> 64 7x7 36 vs 43 ms; bfloat16 130 vs 61 ms and 31 vs 23 ms), so the products serve every
-stride-1 kernel.  At stride 2 XLA's rules were 3-7x slower than these at top level too (2 x 160 x 352,
-bfloat16, 3x3 64 -> 96: weight gradient 174 vs 23 ms, input gradient 61 vs ~15 ms; 1x1: 46 vs 13 ms).
-Frozen kernels' weight gradients are dead code XLA removes.
-
-Other paddings and non-square kernels use JAX's own transpose rules (`jax.vjp` of XLA's convolution).
+Why: JAX transposes a convolution into another convolution with the kernel's I/O dimensions relabelled;
+inside a `lax.scan` body (the refinement loop's backward) XLA's CPU backend cannot re-layout that kernel and
+runs it, and the batch/feature-swapped weight-gradient convolution, on its slow generic path.  Measurements:
+docs/performance.md.  Other paddings and non-square kernels use JAX's own rules.
 """
 
 from __future__ import annotations
@@ -40,8 +29,8 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from rgbnir_jax.models.residual_bits import from_bits, to_bits
-from rgbnir_jax.models.winograd import winograd_conv3x3
+from rgbnir_jax.ops.residual_bits import from_bits, to_bits
+from rgbnir_jax.ops.winograd import winograd_conv3x3
 
 _DN = ("NHWC", "HWIO", "NHWC")
 SHIFTED_MAX_POSITIONS = 1024  # bfloat16 3x3: per-tap products up to this many output positions, then Winograd
@@ -69,20 +58,17 @@ def _shifted_products(x: jax.Array, kernel: jax.Array, padding: int) -> jax.Arra
     return y.astype(x.dtype)
 
 
-def forward_conv(x: jax.Array, kernel: jax.Array, stride: int, padding: int) -> jax.Array:
-    """The convolution itself, in x.dtype (the kernel already cast to it), by the fastest kernel for its case.
+def forward_conv(x: jax.Array, kernel: jax.Array, stride: int, padding: int, bf16_products: bool = True) -> jax.Array:
+    """The convolution itself, in x.dtype (the kernel already cast to it).
 
-    Float32: XLA's convolution.  Bfloat16, where XLA's CPU backend multiplies matrices several times faster
-    than it convolves (with AMX, bfloat16 products run 4-5x faster than float32 ones), stride-1 convolutions
-    as matrix products accumulated in float32: 1x1 ones as one product, 3x3 ones from 64 channels by
-    Winograd F(2x2, 3x3) (`rgbnir_jax.models.winograd`, 2.25x fewer multiplies; over bands of 4 tile rows
-    above 4096 output positions, whose transformed tiles would leave the cache) or, up to 1024 positions,
-    as one product per tap; other wide ones per tap too.  Narrow (<= 64 channels) inputs over more than 65536
-    positions (the encoders' full-resolution layers) are memory-bound: there XLA's float32 convolution was
-    1.2-1.5x faster than any bfloat16 one.  Timings: rgbnir_jax/bench/conv_kernels.py.
+    Float32, or `bf16_products` off: XLA's convolution.  Bfloat16 with `bf16_products`: stride-1 convolutions
+    as matrix products accumulated in float32 (1x1: one product; 3x3 from 64 channels over more than
+    SHIFTED_MAX_POSITIONS outputs: Winograd F(2x2, 3x3), in bands of 4 tile rows above
+    WINOGRAD_WHOLE_MAX_POSITIONS; other wide ones: one product per tap), except narrow inputs over more than
+    XLA_FLOAT32_MIN_POSITIONS positions, which are memory-bound: XLA's float32 convolution.
     """
     kh, kw, cin, _ = kernel.shape
-    if x.dtype == jnp.bfloat16 and stride == 1:
+    if bf16_products and x.dtype == jnp.bfloat16 and stride == 1:
         positions = x.shape[0] * (x.shape[1] + 2 * padding - kh + 1) * (x.shape[2] + 2 * padding - kw + 1)
         if kh == kw == 1 and padding == 0:
             return jnp.einsum("nhwc,co->nhwo", x, kernel[0, 0], preferred_element_type=jnp.float32).astype(x.dtype)
@@ -102,21 +88,22 @@ def _custom_ok(kernel_shape, padding: int) -> bool:
     return kh == kw and 0 <= padding <= kh - 1
 
 
-def input_grad(g: jax.Array, kernel: jax.Array, padding: int) -> jax.Array:
+def input_grad(g: jax.Array, kernel: jax.Array, padding: int, bf16_products: bool = True) -> jax.Array:
     """Gradient of a stride-1 `conv2d(x, kernel, 1, padding)` w.r.t. x, for the output cotangent g (N, ho, wo, Cout)."""
     k = kernel.shape[0]
     flipped = jnp.swapaxes(jnp.flip(kernel, (0, 1)), 2, 3)  # (k, k, Cout, Cin)
-    return forward_conv(g, flipped.astype(g.dtype), 1, k - 1 - padding)
+    return forward_conv(g, flipped.astype(g.dtype), 1, k - 1 - padding, bf16_products)
 
 
-def strided_input_grad(g: jax.Array, kernel: jax.Array, stride: int, padding: int, size: tuple[int, int]) -> jax.Array:
+def strided_input_grad(g: jax.Array, kernel: jax.Array, stride: int, padding: int, size: tuple[int, int],
+                       bf16_products: bool = True) -> jax.Array:
     """Gradient of `conv2d(x, kernel, stride, padding)` w.r.t. x of spatial `size` (H, W), stride >= 2.
 
     Polyphase: the padded input's positions r = s a + rho of one phase rho (per axis) receive only the taps
     d = rho + s m, as dx[s a + rho] = sum_m g[a - m] kernel[rho + s m]^T, a stride-1 convolution of g by the
     phase's sub-kernel.  The s * s phase convolutions (k * k taps in all, over the output's positions) are
-    interleaved and cropped to x.  JAX's own rule convolves g dilated with s - 1 zeros by the whole kernel:
-    s * s times the products, on XLA's slow path (61 vs 15 ms for 3x3 stride 2, 64 -> 96, 2 x 160 x 352).
+    interleaved and cropped to x.  (JAX's own rule convolves g dilated with s - 1 zeros by the whole kernel:
+    s * s times the products.)
     """
     s, k, p = stride, kernel.shape[0], padding
     n, ho, wo, _ = g.shape
@@ -134,7 +121,7 @@ def strided_input_grad(g: jax.Array, kernel: jax.Array, stride: int, padding: in
             sub = kernel[ry::s, rx::s][::-1, ::-1]  # (my, mx, Cin, Cout), flipped: a correlation over padded g
             gp = jax.lax.pad(g, jnp.zeros((), g.dtype),
                              ((0, 0, 0), (my - 1, ay - ho, 0), (mx - 1, ax - wo, 0), (0, 0, 0)))
-            row.append(forward_conv(gp, jnp.swapaxes(sub, 2, 3).astype(g.dtype), 1, 0))
+            row.append(forward_conv(gp, jnp.swapaxes(sub, 2, 3).astype(g.dtype), 1, 0, bf16_products))
         phases.append(jnp.stack(row, axis=3))  # (N, ay, ax, s, Cin)
     dx = jnp.stack(phases, axis=2).reshape(n, ay * s, ax * s, cin)
     return dx[:, p:p + size[0], p:p + size[1]]
@@ -144,10 +131,8 @@ def weight_grad(x: jax.Array, g: jax.Array, kernel_size: int, padding: int, stri
     """Gradient of `conv2d(x, kernel, stride, padding)` w.r.t. its (k, k, Cin, Cout) kernel, in float32.
 
     One (Cout, P) x (P, Cin) product per tap, P = N * ho * wo, over the tap's (strided) window of the padded
-    x, with g transposed once to (Cout, P).  Written as `window^T @ g` instead, both operands contract over
-    their leading axis: XLA's CPU backend then has no bfloat16 kernel for the product, converts all 9
-    windows to float32 and builds them early in the forward pass, where they wait for g (3-5x slower, and
-    0.24 GB of the 160 x 352 feature-fusion train step's peak).
+    x, with g transposed once to (Cout, P): in this orientation (not `window^T @ g`, which contracts both
+    operands' leading axis) XLA's CPU backend has a bfloat16 kernel for the product.
     """
     k, s = kernel_size, stride
     n, ho, wo, cout = g.shape
@@ -161,15 +146,15 @@ def weight_grad(x: jax.Array, g: jax.Array, kernel_size: int, padding: int, stri
     return jnp.transpose(jnp.stack(taps).reshape(k, k, cout, x.shape[-1]), (0, 1, 3, 2))
 
 
-@functools.partial(jax.custom_vjp, nondiff_argnums=(2, 3))
-def conv2d(x: jax.Array, kernel: jax.Array, stride: int = 1, padding: int = 0) -> jax.Array:
+@functools.partial(jax.custom_vjp, nondiff_argnums=(2, 3, 4))
+def conv2d(x: jax.Array, kernel: jax.Array, stride: int = 1, padding: int = 0, bf16_products: bool = True) -> jax.Array:
     """(N, H, W, Cin) x (k, k, Cin, Cout) -> (N, ho, wo, Cout) convolution, in the inputs' dtype (they must agree)."""
-    return forward_conv(x, kernel, stride, padding)
+    return forward_conv(x, kernel, stride, padding, bf16_products)
 
 
 def _xla_vjp(x, kernel, g, stride, padding, *, wrt: int):
     """JAX's own gradient of XLA's convolution w.r.t. x (wrt=0) or the kernel (1), in the argument's dtype;
-    bfloat16 runs in float32 (XLA's bfloat16 transposed convolutions were 10-20x slower)."""
+    bfloat16 runs in float32 (XLA's bfloat16 transposed convolutions are much slower on the CPU)."""
     f32 = jnp.float32
     a, b, g32 = x.astype(f32), kernel.astype(f32), g.astype(f32)
     if wrt == 0:
@@ -177,17 +162,17 @@ def _xla_vjp(x, kernel, g, stride, padding, *, wrt: int):
     return jax.vjp(lambda v: _xla_conv(a, v, stride, padding), b)[1](g32)[0].astype(kernel.dtype)
 
 
-def _fwd(x, kernel, stride, padding):
+def _fwd(x, kernel, stride, padding, bf16_products):
     # symbolic_zeros: x and kernel arrive as CustomVJPPrimal(value, perturbed).  x is kept only when a gradient
     # reads it: the weight gradient, or JAX's input gradient for the cases not written here.  With the update block
     # frozen, the refinement loop stores none of its convolutions' inputs.
     x_needed = kernel.perturbed or (x.perturbed and not _custom_ok(kernel.value.shape, padding))
-    y = forward_conv(x.value, kernel.value, stride, padding)
+    y = forward_conv(x.value, kernel.value, stride, padding, bf16_products)
     size = jnp.zeros(x.value.shape[1:3] + (0,), x.value.dtype)  # x's (H, W) as a shape: no data
     return y, (to_bits(x.value) if x_needed else None, kernel.value, size)
 
 
-def _bwd(stride, padding, residuals, g):
+def _bwd(stride, padding, bf16_products, residuals, g):
     x, kernel, size = residuals
     x = None if x is None else from_bits(x)
     if isinstance(g, jax.custom_derivatives.SymbolicZero):
@@ -195,9 +180,9 @@ def _bwd(stride, padding, residuals, g):
     k = kernel.shape[0]
     if _custom_ok(kernel.shape, padding):  # computed even when x is not perturbed: then it is dead code
         if stride == 1:
-            dx = input_grad(g, kernel, padding)
+            dx = input_grad(g, kernel, padding, bf16_products)
         else:
-            dx = strided_input_grad(g, kernel, stride, padding, size.shape[:2])
+            dx = strided_input_grad(g, kernel, stride, padding, size.shape[:2], bf16_products)
     elif x is not None:
         dx = _xla_vjp(x, kernel, g, stride, padding, wrt=0)
     else:  # x not perturbed (it would have been kept)

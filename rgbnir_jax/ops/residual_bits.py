@@ -1,10 +1,9 @@
 """Residuals kept for a hand-written backward, stored so that a scanned loop stacks them cheaply.
 
-Inside a `lax.scan` JAX stacks every residual of the body into a (T, ...) array, one
-dynamic-update-slice per iteration.  XLA's CPU backend has no bfloat16 dynamic-update-slice: it converts the
-whole stack to float32, updates one slice and converts it back, at every iteration (in a 160 x 352
-RAFT-Stereo fine-tuning step 95 ms for the update block's convolution inputs alone).  Integers it updates in
-place, so bfloat16 residuals are kept as their uint16 bits; the bitcasts are free.
+Inside a `lax.scan` JAX stacks every residual of the body into a (T, ...) array, one dynamic-update-slice
+per iteration.  XLA's CPU backend has no bfloat16 dynamic-update-slice (it converts the whole stack to
+float32 and back at every iteration); integers it updates in place, so bfloat16 residuals are kept as their
+uint16 bits.  The bitcasts are free.
 """
 
 from __future__ import annotations

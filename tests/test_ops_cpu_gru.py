@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rgbnir_jax.models.update import gru_blend, gru_gates
+from rgbnir_jax.ops.cpu_gru import gru_blend, gru_gates
 from tolerance import BFLOAT16_REL, assert_close
 
 C = 5

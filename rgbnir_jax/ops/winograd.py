@@ -1,6 +1,6 @@
 """Winograd minimal filtering F(m x m, 3 x 3) for 3x3, stride-1, padding-1 convolutions (NHWC, HWIO).
 
-`winograd_conv3x3(x, kernel, bias, tile=m)` computes what `conv_nhwc(x, kernel, bias, stride=1, padding=1)`
+`winograd_conv3x3(x, kernel, bias, tile=m)` computes what a stride-1, padding-1 convolution plus bias
 computes, with the output cut into m x m tiles (m = 2 or 4), each read from an (m + 2) x (m + 2) input tile:
 
     Y = A^T [ (G g G^T) . (B^T d B) ] A          (. = elementwise over the (m + 2)^2 tile positions)
@@ -26,19 +26,14 @@ output transforms are additions of strided slices (no gathers) that XLA fuses in
 transform runs per call in float32 (it is tiny).  In bfloat16 the transformed tiles and kernel are rounded
 to bfloat16 for the product, which accumulates in float32; the output transform runs in float32.
 
-Measured error against `conv_nhwc` (XLA's direct convolution) on x ~ N(0, 1), kernel ~ N(0, 1/(9 Cin)),
-so |y| <= ~7, max over all outputs at (1, 68, 92, 384) -> 128 and (1, 136, 184, 128) -> 256:
-
-    float32  F(2, 3): max abs 4.3e-6, relative to max |y| 6e-7
-    float32  F(4, 3): max abs 7.6e-5, relative 1.1e-5
-    bfloat16 F(2, 3): max abs 2.8e-2, relative 4e-3, against the float32 conv of the same bfloat16-rounded
-                      inputs (conv_nhwc's bfloat16 path, 9 shifted products: 3.0e-2; output rounding dominates)
-    bfloat16 F(4, 3): max abs 0.34, relative 5e-2 -- too inexact (the transformed tiles, up to ~100 x the
-                      inputs, lose bits when rounded to bfloat16): use tile=2 in bfloat16.
+Accuracy: float32 F(2, 3) agrees with XLA's direct convolution to ~1e-6 of max |y|, F(4, 3) to ~1e-5;
+bfloat16 F(2, 3) to the bfloat16 rounding of the output; bfloat16 F(4, 3) is too inexact (the transformed
+tiles, up to ~100 x the inputs, lose bits when rounded to bfloat16): use tile=2 in bfloat16.  Measured
+errors: docs/performance.md.
 
 `band` (tile rows per step, None = all at once) runs the tiles in a `fori_loop` over horizontal bands, so the
 transformed tiles of one band stay in cache and their buffer is reused instead of a fresh ~4x-the-input
-array per call; in bfloat16 band=4 was the fastest at RAFT-Stereo's shapes (see rgbnir_jax/bench/conv_kernels.py).
+array per call (in bfloat16 band=4 is `ops.cpu_conv`'s choice).
 """
 
 from __future__ import annotations

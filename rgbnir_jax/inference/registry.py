@@ -1,0 +1,71 @@
+"""The one model registry: each model kind's architecture type, flax module, loader and training task.
+
+The loader and the task live in layers above the networks, so they are named "module:function" and
+imported on use (`ModelKind.loader()`, `ModelKind.task()`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+from typing import Any, Callable
+
+import jax.numpy as jnp
+
+from rgbnir_jax.models.config import FeatureFusionConfig, RAFTStereoConfig
+from rgbnir_jax.models.feature_fusion import RAFTStereoFusion
+from rgbnir_jax.models.hsvnet import HSVNet
+from rgbnir_jax.models.raft_stereo import RAFTStereo
+from rgbnir_jax.ops import Kernels, kernel_set
+
+
+def _resolve(path: str) -> Callable:
+    return getattr(importlib.import_module(path.partition(":")[0]), path.partition(":")[2])
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelKind:
+    """config_type: the architecture dataclass (None: HSVNet has one); training_config_type: what a training
+    config's `model` section describes (the image fusion's: its frozen RAFT-Stereo)."""
+
+    name: str
+    config_type: Any
+    training_config_type: Any
+    module: type
+    loader_path: str
+    task_path: str
+
+    def loader(self) -> Callable:
+        return _resolve(self.loader_path)
+
+    def task(self) -> Callable:
+        return _resolve(self.task_path)
+
+    def build(self, config: Any = None, *, compute_dtype: str = "float32", kernels: "str | Kernels" = "auto",
+              **options) -> Any:
+        """The flax module for `config` in `compute_dtype` ('float32' / 'bfloat16') with the kernel set
+        `kernels` (`rgbnir_jax.ops.kernel_set`); `options` are the module's other fields (e.g. fusion_stats)."""
+        dtype, ks = jnp.dtype(compute_dtype), kernel_set(kernels)
+        if self.config_type is None:
+            return self.module(dtype=dtype, kernels=ks, **options)
+        return self.module(config, dtype=dtype, kernels=ks, **options)
+
+
+MODELS = {
+    "raft_stereo": ModelKind("raft_stereo", RAFTStereoConfig, RAFTStereoConfig, RAFTStereo,
+                             "rgbnir_jax.inference:load_stereo_model", "rgbnir_jax.training.tasks:raft_stereo_task"),
+    "feature_fusion": ModelKind("feature_fusion", FeatureFusionConfig, FeatureFusionConfig, RAFTStereoFusion,
+                                "rgbnir_jax.inference:load_feature_fusion_model",
+                                "rgbnir_jax.training.tasks:feature_fusion_task"),
+    "image_fusion": ModelKind("image_fusion", None, RAFTStereoConfig, HSVNet,
+                              "rgbnir_jax.inference:load_image_fusion_model",
+                              "rgbnir_jax.training.tasks:image_fusion_task"),
+}
+KINDS = tuple(MODELS)
+
+
+def model_kind(kind: str) -> ModelKind:
+    """`MODELS[kind]`; ValueError naming the kinds otherwise."""
+    if kind not in MODELS:
+        raise ValueError(f"kind must be one of {', '.join(KINDS)}, got {kind!r}")
+    return MODELS[kind]
