@@ -71,10 +71,11 @@ def measure(model: StereoModel, sequence: list[tuple], max_iters: int = 32, ks=K
                   for i in range(max_iters)]
     warm = {}
     for k in (k for k in ks if k <= max_iters):
-        previous, errors = cold[0][-1], []
+        previous, errors = np.maximum(cold[0][-1], 0.0), []
         for left, right, gt in sequence[1:]:
-            previous = np.asarray(model.predictions(left, right, max_iters, init=previous))[k - 1]
-            errors.append(_epe(previous, gt))
+            prediction = np.asarray(model.predictions(left, right, max_iters, init=previous))[k - 1]
+            errors.append(_epe(prediction, gt))
+            previous = np.maximum(prediction, 0.0)  # raw predictions can be negative; init may not
         warm[k] = float(np.mean(errors))
     target = cold_curve[-1]
     needed = next((k for k in sorted(warm) if warm[k] <= target), None)

@@ -8,16 +8,18 @@
     disparity = fusion.disparity(rgb_left, rgb_right, nir_left, nir_right)
     fused = rgbnir_jax.load_image_fusion_model("model_image_fusion.pth").fuse(rgb, nir)
 
-The layers, bottom up: `contract`, `models`, `fusion` (image functions), `checkpoint`, `inference`, then
+The layers, bottom up: `contract`, `ops` (kernel sets), `models`, `fusion` (image functions), `checkpoint`, `inference`, then
 `data`, `training`, `evaluation` (see ARCHITECTURE.md).
 """
 
-from rgbnir_jax.inference import (FeatureFusionModel, ImageFusionModel, StereoModel, load_feature_fusion_model,
+from rgbnir_jax.inference import (FeatureFusionModel, ImageFusionModel, RandomWeightsWarning, StereoModel,
+                                  load_feature_fusion_model,
                                   load_image_fusion_model, load_stereo_model, make_disparity_fn,
                                   make_feature_fusion_fn, make_image_fusion_fn)
 from rgbnir_jax.models.config import FeatureFusionConfig, RAFTStereoConfig
 
-__all__ = ["FeatureFusionConfig", "FeatureFusionModel", "ImageFusionModel", "RAFTStereoConfig", "StereoModel",
+__all__ = ["FeatureFusionConfig", "FeatureFusionModel", "ImageFusionModel", "RAFTStereoConfig", "RandomWeightsWarning",
+           "StereoModel",
            "load_feature_fusion_model", "load_image_fusion_model", "load_stereo_model", "make_disparity_fn",
            "make_feature_fusion_fn", "make_image_fusion_fn"]
 __version__ = "0.1.0"

@@ -96,6 +96,17 @@ def as_image_batch(value: Any, name: str, *, channels: int | tuple[int, ...] = 3
     return value
 
 
+def check_not_unit_range(batch, name: str) -> None:
+    """Refuse a float image whose values all lie in 0..1 (and are not all 0): most likely a 0..1 image that
+    the models would read as almost black, since they take 0..255.  uint8 images and tracers are not checked."""
+    if np.dtype(batch.dtype) == np.uint8 or not _is_concrete(batch):
+        return
+    high = float(np.max(np.asarray(batch)))
+    if 0 < high <= 1:
+        raise ValueError(f"{name} holds float values in [0, {high:g}]: images are read as 0..255, so this "
+                         f"looks like a 0..1 image; pass {name} * 255 (or uint8)")
+
+
 def as_uint8_image(value: Any, name: str, *, channels: int | None = None) -> np.ndarray:
     """One (H, W, C) (or (H, W)) image, uint8 or float in 0..255, as a uint8 (H, W, C) numpy array."""
     batch = as_image_batch(np.asarray(value), name, channels=channels or (1, 3, 4), allow_2d=True)

@@ -234,3 +234,11 @@ def test_pseudo_supervision_from_the_training_config(dataset):
     cfg.data.train = folder_source(str(seq), lidar_to_camera=str(dataset / "none.npy"))
     with pytest.raises(FileNotFoundError, match="config.data.train.lidar_to_camera"):
         validate(cfg)
+
+
+def test_malformed_calibration_is_a_data_error_naming_it(dataset):
+    seq = dataset / "seq_a"
+    with h5py.File(seq / "0.hdf5", "a") as f:
+        f["calibration"].attrs["mtx_left"] = np.zeros(5)  # the IndexError of issue 28
+    with pytest.raises(DataError, match="calibration/mtx_left must be a finite 3 x 3"):
+        open_dataset(seq)[0]

@@ -123,7 +123,7 @@ def test_a_malformed_calibration_is_one_line(tmp_path, capsys):
         f["calibration"].attrs["mtx_left"] = np.array([1.0, 2.0])  # not 3x3
     rc = main(ARGS + ["--methods", "sgbm-rgb", "--data", str(tmp_path / "seq"), "--out", str(tmp_path / "out")])
     line = _one_error_line(capsys)
-    assert rc == 1 and "1 unreadable" in line and "IndexError" in line
+    assert rc == 1 and "1 unreadable" in line and "calibration/mtx_left must be a finite 3 x 3" in line
 
 
 def test_out_of_memory_names_the_frame_and_what_to_lower(tmp_path, capsys, monkeypatch):

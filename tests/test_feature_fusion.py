@@ -190,3 +190,8 @@ def test_recomputed_fusion_has_the_same_gradients_and_statistics():
     scale = max(float(np.abs(np.asarray(b)).max()) for b in theirs)
     for a, b in zip(ours, theirs):  # up to float32 rounding (biases before a batch norm: zero plus rounding)
         assert_close(a, b, floor=1e-6 * scale)
+
+
+def test_xla_kernels_match_the_release_too(state, fixture, inputs):
+    xla = load_feature_fusion_model(state, kernels="xla")
+    assert_disparity_close(xla.disparity(*inputs, iters=4), -fixture["flow_up_test_mode"][:, 0])

@@ -123,3 +123,8 @@ def test_every_kind_of_source_gives_the_same_variables(state, model, tmp_path):
     torch.save({"model_state_dict": {k: torch.from_numpy(np.asarray(v)) for k, v in state.items()}},
                tmp_path / "model_image_fusion.pth")
     same(load_image_fusion_model(tmp_path / "model_image_fusion.pth"))
+
+
+def test_xla_kernels_match_the_release_too(state, fixture, inputs):
+    fused = np.asarray(load_image_fusion_model(state, kernels="xla").fuse(*inputs))
+    assert_close(fused, nchw_to_nhwc(fixture["fused"]), rel=4e-5)

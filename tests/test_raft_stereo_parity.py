@@ -108,3 +108,11 @@ def test_bfloat16_stays_close(reference):
     assert disparity.dtype == np.float32
     expected = -fixture["flow_up_test_mode"][:, 0]
     assert np.abs(disparity - expected).mean() < 0.05 * (np.abs(expected).mean() + 1.0)
+
+
+def test_xla_kernels_match_the_reference_too(reference):
+    """The plain-lax kernel set (what accelerators get) passes the same bar as the default cpu set."""
+    fixture, model, image1, image2 = reference
+    iters = fixture["flow_predictions"].shape[0]
+    xla = rgbnir_jax.StereoModel(model.config, model.variables, kernels="xla")
+    assert_disparity_close(xla.disparity(image1, image2, iters), -fixture["flow_up_test_mode"][:, 0])

@@ -75,6 +75,23 @@ def _is_frame_dir(path: pathlib.Path) -> bool:
     return not path.name.startswith(".") and path.is_dir() and ((path / "rgb").is_dir() or (path / "nir").is_dir())
 
 
+
+_CALIBRATION_SHAPES = {"mtx_left": (3, 3), "mtx_right": (3, 3), "R": (3, 3), "T": (3,)}
+
+
+def _checked_calibration(h5_path, calib: dict) -> dict:
+    """The calibration attributes, each present one finite and of its shape; a DataError naming the file else."""
+    for key, shape in _CALIBRATION_SHAPES.items():
+        if key not in calib:
+            continue
+        value = calib[key]
+        if value.size != int(np.prod(shape)) or not np.issubdtype(value.dtype, np.number) \
+                or not np.all(np.isfinite(value)):
+            raise DataError(f"{h5_path}: calibration/{key} must be a finite {' x '.join(map(str, shape))} "
+                            f"matrix, got shape {value.shape} ({value.dtype})")
+        calib[key] = value.reshape(shape)
+    return calib
+
 class ReleasedDataset:
     """Frames of one or more sequence folders (see module doc).
 
@@ -243,7 +260,7 @@ class ReleasedDataset:
                 raise DataError(f"{h5_path}: no group {name}")
             try:  # a damaged file fails here: Fletcher-32 (data) and metadata checksums, truncation
                 group = f[name]
-                calib = {k: np.asarray(v) for k, v in f["calibration"].attrs.items()}
+                calib = _checked_calibration(h5_path, {k: np.asarray(v) for k, v in f["calibration"].attrs.items()})
                 for key in ("mtx_left", "mtx_right", "T"):
                     if key not in calib:
                         raise DataError(f"{h5_path}: calibration has no {key!r}")

@@ -13,7 +13,7 @@ import numpy as np
 
 import jax.numpy as jnp
 
-from rgbnir_jax.contract import as_image_batch, check_same_shape
+from rgbnir_jax.contract import as_image_batch, check_not_unit_range, check_same_shape
 
 
 def _as_array(x):
@@ -35,6 +35,8 @@ def rgb_nir_inputs(rgb, nir):
     nir = as_image_batch(nir[..., None] if nir.ndim == rgb.ndim - 1 and not single else nir, "nir", channels=1,
                          allow_2d=True)
     check_same_shape(rgb, nir, "rgb", "nir", channels_may_differ=True)
+    check_not_unit_range(rgb, "rgb")
+    check_not_unit_range(nir, "nir")
     return jnp.asarray(rgb, jnp.float32), jnp.asarray(nir, jnp.float32), single
 
 
@@ -50,6 +52,8 @@ def gray_inputs(first, second, names: tuple[str, str]):
     single = first.ndim == 2
     a, b = (as_image_batch(x[..., None], name, channels=1) for x, name in zip((first, second), names))
     check_same_shape(a, b, *names)
+    for x, name in zip((a, b), names):
+        check_not_unit_range(x, name)
     return jnp.asarray(a[..., 0], jnp.float32), jnp.asarray(b[..., 0], jnp.float32), single
 
 

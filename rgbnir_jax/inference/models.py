@@ -15,7 +15,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from rgbnir_jax.checkpoint import save_variables
-from rgbnir_jax.contract import as_image_batch, check_choice, check_iters, check_same_shape, parse_compute_dtype
+from rgbnir_jax.contract import (as_image_batch, check_choice, check_iters, check_not_unit_range, check_same_shape,
+                                 parse_compute_dtype)
 from rgbnir_jax.fusion.guided_filter import BORDERS
 from rgbnir_jax.inference.programs import check_config, check_kernels, compiled_program
 from rgbnir_jax.models.attention import STATS_MODES
@@ -52,17 +53,6 @@ def as_initial_disparity(value: Any, shape: tuple) -> jax.Array:
             raise ValueError(f"init must be a non-negative disparity in pixels, got values down to "
                              f"{float(host.min()):g}; clip a previous result with np.maximum(init, 0)")
     return jnp.asarray(value, jnp.float32)
-
-
-def check_not_unit_range(batch, name: str) -> None:
-    """Refuse a float image whose values all lie in 0..1 (and are not all 0): most likely a 0..1 image that
-    the models would read as almost black, since they take 0..255.  uint8 images and tracers are not checked."""
-    if np.dtype(batch.dtype) == np.uint8 or isinstance(batch, jax.core.Tracer):
-        return
-    high = float(np.max(np.asarray(batch)))
-    if 0 < high <= 1:
-        raise ValueError(f"{name} holds float values in [0, {high:g}]: images are read as 0..255, so this "
-                         f"looks like a 0..1 image; pass {name} * 255 (or uint8)")
 
 
 class CompiledModel:

@@ -22,7 +22,7 @@ from rgbnir_jax.models.config import FeatureFusionConfig, RAFTStereoConfig
 from rgbnir_jax.models.padding import crop, pad_images
 from rgbnir_jax.models.refinement import flow_init_from_disparity, stereo_forward
 from rgbnir_jax.inference.registry import KINDS, model_kind
-from rgbnir_jax.ops import KERNEL_SETS, compute_dtype as resolve_dtype, kernel_set
+from rgbnir_jax.ops import KERNEL_SETS, Kernels, compute_dtype as resolve_dtype, kernel_set
 
 
 def build_module(kind: str, config: Any, *, compute_dtype: str = "float32", kernels: str = "auto", **options):
@@ -41,9 +41,9 @@ def check_config(kind: str, config: Any) -> Any:
     return config
 
 
-def check_kernels(kernels: Any) -> str:
-    """`kernels` checked: one of 'auto', 'xla', 'cpu'."""
-    return check_choice(kernels, "kernels", KERNEL_SETS)
+def check_kernels(kernels: Any) -> Any:
+    """`kernels` checked: one of 'auto', 'xla', 'cpu', or a `rgbnir_jax.ops.Kernels`."""
+    return kernels if isinstance(kernels, Kernels) else check_choice(kernels, "kernels", KERNEL_SETS)
 
 
 def _stereo_program(module, iters: int, all_predictions: bool) -> Callable:
