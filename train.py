@@ -21,6 +21,7 @@ from rgbnir_jax.cli import run_command
 from rgbnir_jax.cli.compile_cache import FLAG_HELP, setup_command_line
 from rgbnir_jax.inference import RandomWeightsWarning
 from rgbnir_jax.training.config import validate
+from rgbnir_jax.training.data import describe_pipeline
 from rgbnir_jax.training.loop import train
 
 
@@ -68,6 +69,7 @@ def main(argv=None) -> int:
         if f["check"].value:
             validate(config, check_paths=False)
             print(f"config ok: task {config.task}")
+            print("pipeline: " + " -> ".join(describe_pipeline(config.data)))
             return 0
         logging.set_verbosity(logging.WARNING)  # orbax logs every file it writes at INFO
         # a run from scratch draws random weights on purpose (configs that need a checkpoint refuse to start)

@@ -18,9 +18,13 @@ Every choice and its source:
 - 7 iterations per volume (14 GRU updates) in training: the release's `self.model(..., iters=7)`.
 - batch 12, mixed precision: the release (`args.batch_size = 12`, `args.mixed_precision = True`; bfloat16
   here, with float32 parameters and losses, where bfloat16 is faster: `compute_dtype = "auto"`).
-- gamma 0.9: the release's `gt_loss` (RAFT-Stereo's sequence loss).
+- gamma 0.9, weights 0.9^(n - i - 1) over the 14 updates (`loss.weighting = "paper"`): the paper's sequence loss
+  (Sec. 4) and the release's `loss_function.py`, not RAFT-Stereo's adjusted gamma^(15 / (n - 1)).
 - crop (540, 720), the real frames whole: the release trains on uncropped frames (720 x 540; SceneFlow's
   960 wide frames are cropped to 720 here, since batches need one shape).
+- augmentation: the release's disparity shift (random 8-16 px, `dataloader/image_process.py`) on the synthetic
+  frames (frames without dense disparity, the real ones, pass through); no flips or colour jitter (neither the
+  paper nor the release applies them).
 - data: synthetic first, then synthetic mixed with real frames: the paper (Sec. 5).  Real frames are
   supervised by the dense BPNet pseudo ground truth with its occlusion mask where they have it (the paper; the
   release's `MyH5DataSet(bpnet_gt=True)`), else by their LiDAR points with the paper's box loss, r = 5,
@@ -49,6 +53,7 @@ def get_config():
     c.log_every = 100
     c.checkpoint_every = 5_000
     c.optim.learning_rate = 1e-5
+    c.loss.weighting = "paper"
     c.optim.weight_decay = 1e-4
     c.loss.lidar_weight = 0.02
     c.loss.photometric_weight = 0.1
@@ -57,4 +62,5 @@ def get_config():
                     folder_source("data/real", supervision="pseudo", weight=1.0)]
     c.data.first_epochs = 1
     c.data.crop = (540, 720)
+    c.data.disparity_shift = True  # the release's inputs_disparity_shift on its synthetic frames
     return c

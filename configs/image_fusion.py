@@ -10,6 +10,8 @@ Every choice and its source:
 - loss: 0.85 L1 + 0.15 SSIM of the fused image to the clean RGB, plus the disparity loss of a frozen
   RAFT-Stereo run on the fused pair: the paper (Sec. 4.1).  Weights 150 (photometric) and 1 (disparity): the
   release (`loss + rep_loss.mean() * 150` after `gt_loss`).
+- disparity loss weights 0.9^(n - i - 1) over the 22 predictions (`loss.weighting = "paper"`): the paper's sum
+  and the release's `loss_function.py` (RAFT-Stereo's adjusted weighting sums to 11.2 here, this to 9.0).
 - frozen: the RAFT-Stereo, HSVNet's encoder and every batch norm: the paper (only the fusion trains) and the
   release (`freeze_backbone = ["Extractor", "Updater", "Volume", "BatchNorm"]`, `freeze_bn`).  HSVNet's
   encoder must come pretrained (`init_checkpoint`), the stereo network from `stereo_checkpoint`.
@@ -28,6 +30,7 @@ def get_config():
     c.image_fusion.stereo_checkpoint = ""
     c.image_fusion.image_weight = 150.0
     c.image_fusion.disparity_weight = 1.0
+    c.loss.weighting = "paper"  # 0.9^(n - i - 1): the paper's sum and the release's loss_function.py
     c.frozen = (r"^stereo/", r"^fusion/encoder/", r"/\w+_bn\d/")
     c.compute_dtype = "auto"  # bfloat16 where it is faster, else float32
     c.train_iters = 22

@@ -38,7 +38,7 @@ def test_external_baselines_are_listed_and_never_run():
     assert "github.com/megvii-research/DVN" in METHODS["raft-darkvision"].source
     assert "imagenet-vgg-verydeep-19.mat" in METHODS["raft-vgg"].unavailable
     assert "RGBNIRStereoRelease/pretrained.pth" in METHODS["cs-stereo"].unavailable
-    assert "github.com/sunghoonim/DPSNet" in METHODS["dpsnet"].source
+    assert "Tian" in METHODS["dpsnet"].source and "ICCV 2023" in METHODS["dpsnet"].source  # not Im et al. 2019
     assert report.PAPER_DEPTH_RMSE_M["dpsnet"] == 7.633
 
 

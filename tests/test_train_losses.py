@@ -10,6 +10,38 @@ from rgbnir_jax.training.ssim import ssim
 from rgbnir_jax.training.state import one_cycle_schedule, trainable_labels
 
 
+def test_sequence_weights_paper_and_raft_stereo_by_hand():
+    """The paper's / the release's plain 0.9^(n - i - 1) against RAFT-Stereo's adjusted weighting (issue 26)."""
+    paper14, raft14 = (np.asarray(losses.sequence_weights(14, weighting=w)) for w in ("paper", "raft_stereo"))
+    np.testing.assert_allclose([paper14[0], raft14[0]], [0.9 ** 13, 0.9 ** 15], rtol=1e-6)  # 0.254 vs 0.206
+    np.testing.assert_allclose(paper14[-1], 1.0)
+    np.testing.assert_allclose(np.sum(losses.sequence_weights(22, weighting="paper")), (1 - 0.9 ** 22) / 0.1,
+                               rtol=1e-5)  # 9.02
+    g = 0.9 ** (15 / 21)
+    np.testing.assert_allclose(np.sum(losses.sequence_weights(22)), (1 - g ** 22) / (1 - g), rtol=1e-5)  # 11.16
+    with pytest.raises(ValueError, match="weighting"):
+        losses.sequence_weights(3, weighting="adjusted")
+
+
+def test_the_paper_recipes_use_the_papers_weighting():
+    import importlib.util
+
+    from conftest import REPO_ROOT
+
+    for name, want in (("feature_fusion", "paper"), ("image_fusion", "paper"), ("raft_stereo", "raft_stereo")):
+        spec = importlib.util.spec_from_file_location(f"_cfg_{name}", REPO_ROOT / "configs" / f"{name}.py")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        assert module.get_config().loss.weighting == want, name
+
+
+def test_baselines_name_the_papers_own_citations():
+    from rgbnir_jax.evaluation.baselines import EXTERNAL_BASELINES
+
+    assert "Tian" in EXTERNAL_BASELINES["dpsnet"][1] and "ICCV 2023" in EXTERNAL_BASELINES["dpsnet"][1]
+    assert "Guo" in EXTERNAL_BASELINES["cspd"][1] and "2023" in EXTERNAL_BASELINES["cspd"][1]
+
+
 def test_sequence_weights_follow_the_reference_gamma():
     w = np.asarray(losses.sequence_weights(16, gamma=0.9))
     np.testing.assert_allclose(w, 0.9 ** np.arange(15, -1, -1), rtol=1e-6)
@@ -135,3 +167,24 @@ def test_one_cycle_and_labels():
         trainable_labels(params, frozen=[r"^fnett/"])
     with pytest.raises(ValueError, match="nothing to train"):
         trainable_labels(params, frozen=[r"."])
+
+
+def test_the_trainer_builds_the_pipeline_the_config_asks_for():
+    """Issue 26 item 1: the release's disparity shift reaches the feature-fusion recipe's pipeline, this
+    project's own flip and jitter are off by default, and `describe_pipeline` (train.py --check) says so."""
+    import importlib.util
+
+    from conftest import REPO_ROOT
+    from rgbnir_jax.training.config import base_config
+    from rgbnir_jax.training.data import describe_pipeline, pipeline_options
+
+    assert pipeline_options(base_config("raft_stereo").data) == {"augment": False, "disparity_shift": False,
+                                                                 "vertical_crop_resize": False}
+    spec = importlib.util.spec_from_file_location("_cfg_ff", REPO_ROOT / "configs" / "feature_fusion.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    data = module.get_config().data
+    assert pipeline_options(data)["disparity_shift"] and not pipeline_options(data)["augment"]
+    steps = describe_pipeline(data)
+    assert any("disparity shift" in s for s in steps) and not any("flip" in s for s in steps)
+    assert steps.index(next(s for s in steps if "disparity shift" in s)) < steps.index(f"random crop {tuple(data.crop)}")

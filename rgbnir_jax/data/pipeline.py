@@ -170,7 +170,8 @@ class DisparityShift:
     Differences to the release: the right disparity comes from the left one (z-buffer warp), both views use
     the left maximum m (the release normalises each by its own maximum) and the right disparity shrinks
     (the release subtracts `2 * shift_map` with the right view's negative map, so it grows).
-    Frames with unknown (NaN) disparity pass through unchanged, as do frames with probability 1 - p.
+    Frames with unknown (NaN) disparity or real ones (`dense_gt` other than "exact", e.g. BPNet pseudo ground
+    truth) pass through unchanged, as do frames with probability 1 - p.
     A guard the release lacks: s is at most m / 4 (at least half of every disparity is kept, so none turns
     negative); it never acts on SceneFlow frames, whose largest disparities exceed 64 px.
     """
@@ -187,7 +188,8 @@ class DisparityShift:
         s = int(rng.integers(self.shift[0], self.shift[1] + 1))
         apply = rng.random() < self.p
         disp_l = np.asarray(ex["disparity"], np.float32)
-        if not apply or s == 0 or not np.all(np.isfinite(disp_l)) or disp_l.max() <= 0:
+        synthetic = ex.get("dense_gt", "exact") == "exact"  # the release shifts its synthetic frames only
+        if not apply or s == 0 or not synthetic or not np.all(np.isfinite(disp_l)) or disp_l.max() <= 0:
             return ex
         return shift_disparity(ex, min(float(s), disp_l.max() / 4))
 

@@ -9,13 +9,13 @@ which this project neither has nor implements, so `eval.py` names each in its "s
 | `raft-darkvision` | DarkVisionNet (DVN) RGB-NIR fusion, into RAFT-Stereo     | `megvii-research/DVN` (no weights) |
 | `raft-vgg`        | Li, Wu, Kittler 2018 VGG-19 fusion, into RAFT-Stereo     | `hli1221/imagefusion_deeplearning` |
 | `cs-stereo`       | Zhi et al. 2018 material-aware cross-spectral stereo     | `tiancheng-zhi/cs-stereo`          |
-| `cspd`            | CSPD, as the paper names it                              | not identified (see its entry)     |
-| `dpsnet`          | DPSNet, Im et al. 2019, deep plane-sweep stereo          | `sunghoonim/DPSNet`                |
+| `cspd`            | CSPD, Guo et al., IEEE T-ITS 2023 (the paper's bibliography) | not found here                 |
+| `dpsnet`          | DPS-Net, Tian et al., ICCV 2023: polarimetric stereo extending RAFT-Stereo | not found here   |
 
 The two image fusions would feed RAFT-Stereo like every other fused input here (`methods.py`); the paper's
 depth table reports DPSNet at 7.633 m RMSE (reference notes, section 6), which `report.py` shows beside it.
-Where an identification rests on the name alone (the paper's text is not in the reference notes), the entry
-says so.
+The paper's "DPSNet" and "CSPD" are the works its bibliography cites (issue 26, item 9): not Im et al.'s 2019
+plane-sweep DPSNet, which an earlier version of this table named from the name alone.
 """
 
 from __future__ import annotations
@@ -44,15 +44,15 @@ EXTERNAL_BASELINES: dict[str, tuple[str, str, str]] = {
         "platformpgh.cs.cmu.edu/tzhi/RGBNIRStereoRelease/pretrained.pth (README 'Pretrained Model'); "
         "the network is not ported here"),
     "cspd": (
-        "CSPD",
-        "cited by the CVPR 2025 paper; its code could not be identified here",
-        "needs the authors' trained network; no public repository or weights for a method named CSPD were "
-        "found (searched GitHub code and pages for the name and cross-spectral stereo), and the paper's "
-        "reference list is not in the reference notes"),
+        "CSPD (Guo et al. 2023)",
+        "Guo et al., IEEE Transactions on Intelligent Transportation Systems (T-ITS), 2023, as cited in the CVPR "
+        "2025 paper's bibliography",
+        "needs the authors' trained network; no public code or weights for it were found here, and it is not "
+        "ported"),
     "dpsnet": (
-        "DPSNet",
-        "Im, Jeon, Lin, Kweon, 'DPSNet: end-to-end deep plane sweep stereo', ICLR 2019 (identified by name); "
-        "code github.com/sunghoonim/DPSNet",
-        "needs the authors' PyTorch network and weights (pretrained/dpsnet.pth.tar, the README's test command; "
-        "the README gives no download link) and is not ported here"),
+        "DPS-Net (Tian et al. 2023)",
+        "Tian et al., DPS-Net, ICCV 2023: deep polarimetric stereo depth estimation extending RAFT-Stereo, as "
+        "cited in the CVPR 2025 paper (not Im et al.'s 2019 plane-sweep DPSNet)",
+        "needs the authors' trained network (a polarimetric extension of RAFT-Stereo, trained on their data); "
+        "no public weights were found here and it is not ported"),
 }

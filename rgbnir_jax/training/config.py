@@ -21,6 +21,7 @@ from rgbnir_jax.data.released import SUPERVISION
 from rgbnir_jax.models.attention import STATS_MODES
 from rgbnir_jax.inference.registry import KINDS, model_kind
 from rgbnir_jax.ops import KERNEL_SETS
+from rgbnir_jax.training.losses import WEIGHTINGS
 
 __all__ = ["base_config", "procedural_source", "folder_source", "validate", "TASKS", "architecture"]
 
@@ -89,12 +90,20 @@ def base_config(task: str) -> ml_collections.ConfigDict:
     c.progress = True                 # a progress bar on the terminal
     c.optim = ml_collections.ConfigDict(dict(learning_rate=2e-4, weight_decay=1e-5, warmup_fraction=0.01,
                                              clip_norm=1.0, extra_schedule_steps=100))
-    c.loss = ml_collections.ConfigDict(dict(gamma=0.9, max_disparity=700.0, lidar_weight=0.0, lidar_radius=5,
-                                            lidar_max_points=4096, photometric_weight=0.0))
+    # loss.weighting: "raft_stereo" (gamma**(15 / (n - 1)) per step, princeton-vl's train_stereo.py) or "paper"
+    # (plain gamma**(n - i - 1): Kim and Baek's sequence loss and the release's loss_function.py)
+    c.loss = ml_collections.ConfigDict(dict(gamma=0.9, weighting="raft_stereo", max_disparity=700.0, lidar_weight=0.0,
+                                            lidar_radius=5, lidar_max_points=4096, photometric_weight=0.0))
     # data.workers: loader processes (0: threads of this one); read_threads, prefetch_batches: the loader's
     # threads and how many batches they prepare ahead of the step
+    # data.disparity_shift: the release's disparity-shift augmentation of synthetic frames (dataloader/
+    # image_process.py `inputs_disparity_shift`, random 8-16 px; frames without dense disparity pass through);
+    # data.vertical_crop_resize: the release's top-360-rows stretch, which it enables for SceneFlow's Driving
+    # frames only (use it with a Driving-only source); data.augment: this project's own vertical flip and
+    # per-modality brightness/contrast/gamma jitter, which neither the paper nor the release applies (off)
     c.data = ml_collections.ConfigDict(dict(train=procedural_source(), mixed=[], first_epochs=1,
-                                            crop=(320, 720), augment=True, shuffle=True, workers=0,
+                                            crop=(320, 720), augment=False, disparity_shift=False,
+                                            vertical_crop_resize=False, shuffle=True, workers=0,
                                             read_threads=2, prefetch_batches=2))
     c.distributed = ml_collections.ConfigDict(dict(coordinator_address="", num_processes=0, process_id=-1))
     c[task] = ml_collections.ConfigDict(_SECTIONS[task])
@@ -160,6 +169,7 @@ def validate(cfg, *, check_paths: bool = True) -> None:
     section = cfg[cfg.task]
     checks = [("compute_dtype", cfg.compute_dtype, COMPUTE_DTYPES), ("kernels", cfg.kernels, KERNEL_SETS),
               ("memory.stem_dtype", cfg.memory.stem_dtype, ("float32", "compute")),
+              ("loss.weighting", cfg.loss.weighting, WEIGHTINGS),
               (f"{cfg.task}.modality", section.get("modality", "rgb"), ("rgb", "nir")),
               (f"{cfg.task}.fusion_stats", section.get("fusion_stats", "batch"), STATS_MODES)]
     for name, value, choices in checks:

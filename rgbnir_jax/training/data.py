@@ -134,6 +134,33 @@ def build_source(data_cfg, *, num_items: int, seed: int):
                            seed=seed), False
 
 
+def pipeline_options(data_cfg) -> dict:
+    """The augmentation keywords of `make_pipeline` that `data_cfg` asks for (what the trainer passes)."""
+    return {"augment": bool(data_cfg.augment), "disparity_shift": bool(data_cfg.disparity_shift),
+            "vertical_crop_resize": bool(data_cfg.vertical_crop_resize)}
+
+
+def describe_pipeline(data_cfg) -> list[str]:
+    """The training pipeline's steps in order, one line each (what `train.py --check` prints)."""
+    opts = pipeline_options(data_cfg)
+    steps = ["source: " + ", ".join(_describe_source(s) for s in [data_cfg.train, *(data_cfg.get("mixed") or [])])]
+    steps.append("shuffle" if data_cfg.shuffle else "in order")
+    if opts["disparity_shift"]:
+        steps.append("disparity shift, 8-16 px (the release's inputs_disparity_shift)")
+    if opts["vertical_crop_resize"]:
+        steps.append("vertical crop-resize, top 360 rows stretched (the release's, for Driving)")
+    steps.append(f"random crop {tuple(data_cfg.crop)}")
+    if opts["augment"]:
+        steps.append("vertical flip, per-modality brightness/contrast/gamma jitter (this project's; not the paper's)")
+    return steps
+
+
+def _describe_source(spec) -> str:
+    if spec.kind == "procedural":
+        return f"procedural scenes ({spec.num_scenes}, {spec.height} x {spec.width}, one render per scene and lighting)"
+    return f"folder {spec.root}"
+
+
 def to_device_batch(batch: dict) -> dict[str, np.ndarray]:
     """The arrays the step reads (see `rgbnir_jax.training.tasks`)."""
     return {k: np.asarray(batch[k]) for k in BATCH_KEYS}

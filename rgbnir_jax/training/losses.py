@@ -24,11 +24,21 @@ def masked_mean(x: jax.Array, mask: jax.Array) -> jax.Array:
     return jnp.sum(jnp.where(mask > 0, x, 0.0) * mask) / jnp.maximum(jnp.sum(mask), 1.0)
 
 
-def sequence_weights(n: int, *, gamma: float = 0.9) -> jax.Array:
-    """RAFT-Stereo's weights of n predictions: `g**(n - i - 1)` with `g = gamma**(15 / (n - 1))`; (n,)."""
+WEIGHTINGS = ("raft_stereo", "paper")
+
+
+def sequence_weights(n: int, *, gamma: float = 0.9, weighting: str = "raft_stereo") -> jax.Array:
+    """The weights of n predictions, (n,): `g**(n - i - 1)`, newest last.
+
+    weighting "raft_stereo": `g = gamma**(15 / (n - 1))` (princeton-vl's `train_stereo.py`: the oldest always
+    weighs gamma**15); "paper": `g = gamma`, the plain sum of Kim and Baek's loss (Sec. 4) and the release's
+    `loss_function.py`.  For 14 predictions the first weighs 0.206 (raft_stereo) or 0.254 (paper).
+    """
     if n < 1:
         raise ValueError(f"need at least one prediction, got {n}")
-    g = gamma ** (15.0 / (n - 1)) if n > 1 else 1.0
+    if weighting not in WEIGHTINGS:
+        raise ValueError(f"weighting must be one of {WEIGHTINGS}, got {weighting!r}")
+    g = gamma if weighting == "paper" else (gamma ** (15.0 / (n - 1)) if n > 1 else 1.0)
     return jnp.asarray([g ** (n - i - 1) for i in range(n)], jnp.float32)
 
 
@@ -38,17 +48,18 @@ def _valid_target(target, valid, max_disparity):
 
 
 def sequence_loss(predictions: jax.Array, target: jax.Array, valid: jax.Array, *, gamma: float = 0.9,
-                  max_disparity: float = 700.0) -> jax.Array:
+                  max_disparity: float = 700.0, weighting: str = "raft_stereo") -> jax.Array:
     """The reference's sequence loss: sum_i w_i * mean |pred_i - target| over valid pixels.
 
     Args:
       predictions: (n, N, H, W) disparity of every update, px.
       target: (N, H, W) ground-truth disparity, px (NaN where unknown).
       valid: (N, H, W) bool; pixels with |target| >= max_disparity or non-finite target are dropped too.
+      weighting: `sequence_weights`' rule ("raft_stereo" or "paper").
     Returns: scalar float32 (px).
     """
     target, ok = _valid_target(target, valid, max_disparity)
-    weights = sequence_weights(predictions.shape[0], gamma=gamma)
+    weights = sequence_weights(predictions.shape[0], gamma=gamma, weighting=weighting)
     per_update = jax.vmap(lambda p: masked_mean(jnp.abs(p.astype(jnp.float32) - target), ok))(predictions)
     return jnp.sum(weights * per_update)
 
@@ -129,10 +140,10 @@ def lidar_loss(disparity: jax.Array, target: jax.Array, valid: jax.Array, fx: ja
 
 def lidar_sequence_loss(predictions: jax.Array, target, valid, fx, baseline, *, gamma: float = 0.9,
                         radius: int = 5, max_points: int = 4096, min_disparity: float = 0.5,
-                        key: jax.Array | None = None) -> jax.Array:
+                        key: jax.Array | None = None, weighting: str = "raft_stereo") -> jax.Array:
     """`lidar_loss` of every update on the same sampled points, weighted like `sequence_loss`;
     predictions (n, N, H, W)."""
-    weights = sequence_weights(predictions.shape[0], gamma=gamma)
+    weights = sequence_weights(predictions.shape[0], gamma=gamma, weighting=weighting)
     idx, pmask = _sample_batch(target, valid, max_points, key)
     per_update = jax.vmap(lambda p: _lidar_loss_at(p, target, idx, pmask, fx, baseline, radius,
                                                    min_disparity))(predictions)

@@ -40,12 +40,13 @@ def _supervised(preds, batch, cfg, key, *, left=None, right=None):
     lidar = batch["lidar"][:, None, None]
     valid = batch["valid"]
     dense = losses.sequence_loss(preds, batch["disparity"], valid & ~lidar, gamma=cfg.loss.gamma,
-                                 max_disparity=cfg.loss.max_disparity)
+                                 max_disparity=cfg.loss.max_disparity, weighting=cfg.loss.weighting)
     parts = {"sequence_loss": dense}
     loss = dense
     if cfg.loss.lidar_weight > 0:
         lid = losses.lidar_sequence_loss(preds, batch["disparity"], valid & lidar, batch["fx"], batch["baseline_m"],
-                                         gamma=cfg.loss.gamma, radius=cfg.loss.lidar_radius,
+                                         gamma=cfg.loss.gamma, weighting=cfg.loss.weighting,
+                                         radius=cfg.loss.lidar_radius,
                                          max_points=cfg.loss.lidar_max_points, key=key)  # a fresh sample per step
         parts["lidar_loss"] = lid
         loss = loss + cfg.loss.lidar_weight * lid
