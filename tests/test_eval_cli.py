@@ -21,7 +21,7 @@ def test_default_run_end_to_end(tmp_path, capsys):
     assert rc == 0
     printed = capsys.readouterr().out
     assert "running 4 methods" in printed and "skipped raft-rgb: no weights" in printed
-    assert "skipped dpsnet: needs the authors' PyTorch network and weights" in printed
+    assert "skipped dpsnet: needs the authors' trained network" in printed
     results = json.loads((out / "results.json").read_text())
     assert set(results) == {"day", "night", "indoor", "dark-indoor", "all"}
     assert set(results["all"]) == {"sgbm-rgb", "sgbm-nir", "sgbm-hsv", "sgbm-ycbcr"}
