@@ -16,8 +16,11 @@ the processes they start (`RGBNIR_COMPILE_CACHE=0`), so that no test writes into
 
 from __future__ import annotations
 
+import contextlib
 import os
 import pathlib
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -78,3 +81,34 @@ def nchw_to_nhwc(x: np.ndarray) -> np.ndarray:
 @pytest.fixture(scope="session")
 def shared() -> pathlib.Path:
     return require_shared("")
+
+
+@contextlib.contextmanager
+def folder_held_by(path, what: str):
+    """Another process holds `path`'s one-writer lock (`rgbnir_jax.cli.folder_lock`) as `what`; yields its pid."""
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time\n"
+                               "from rgbnir_jax.cli.folder_lock import hold_folder\n"
+                               "with hold_folder(sys.argv[1], sys.argv[2]):\n"
+                               "    print('held', flush=True); time.sleep(120)", str(path), what],
+                              cwd=REPO_ROOT, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        yield holder.pid
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+def cropped_sceneflow(root: pathlib.Path) -> pathlib.Path:
+    """A one-frame SceneFlow folder under `root/sf` cut from the shared sampler (64 x 96): its scene folder."""
+    from rgbnir_jax.data import read_pfm, read_png, write_pfm, write_png
+
+    src = require_shared("data/sceneflow_sampler") / "FlyingThings3D"
+    scene = root / "sf" / "FlyingThings3D"
+    for side in ("left", "right"):
+        write_png(scene / "RGB_cleanpass" / side / "0006.png",
+                  read_png(src / "RGB_cleanpass" / side / "0006.png")[150:214, 500:596])
+    for folder in ("disparity", "material_index"):
+        (scene / folder).mkdir(parents=True)
+        write_pfm(scene / folder / "0006.pfm", read_pfm(src / folder / "0006.pfm")[150:214, 500:596])
+    return scene

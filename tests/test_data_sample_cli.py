@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
-from conftest import require_shared
+from conftest import cropped_sceneflow
 
-from rgbnir_jax.data import open_dataset, read_pfm, read_png, write_pfm, write_png
+from rgbnir_jax.data import open_dataset, read_pfm
 from rgbnir_jax.data.sample import write_sample
 
 
@@ -20,18 +20,6 @@ def test_sample_generator_round_trip(tmp_path):
     assert len(uvd) > 100
     u, v = np.round(uvd[:, 0]).astype(int), np.round(uvd[:, 1]).astype(int)
     assert np.median(np.abs(item["disparity"][v, u] - uvd[:, 2])) < 0.05
-
-
-def cropped_sceneflow(root):
-    src = require_shared("data/sceneflow_sampler") / "FlyingThings3D"
-    scene = root / "sf" / "FlyingThings3D"
-    for side in ("left", "right"):
-        write_png(scene / "RGB_cleanpass" / side / "0006.png",
-                  read_png(src / "RGB_cleanpass" / side / "0006.png")[150:214, 500:596])
-    for folder in ("disparity", "material_index"):
-        (scene / folder).mkdir(parents=True)
-        write_pfm(scene / folder / "0006.pfm", read_pfm(src / folder / "0006.pfm")[150:214, 500:596])
-    return scene
 
 
 def test_render_command_on_cropped_sceneflow(tmp_path):

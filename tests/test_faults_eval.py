@@ -5,8 +5,6 @@ a malformed HDF5 calibration is one line."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 import warnings
 
 import h5py
@@ -18,7 +16,7 @@ from rgbnir_jax.evaluation.cli import main
 from rgbnir_jax.evaluation.runner import FRAMES_FILE, RecordsError, read_records
 from rgbnir_jax.inference import RandomWeightsWarning
 
-from conftest import REPO_ROOT
+from conftest import folder_held_by
 
 TINY = rgbnir_jax.RAFTStereoConfig(hidden_dims=(16, 16, 16), n_downsample=3, n_gru_layers=1, corr_levels=2,
                                    corr_radius=2, shared_backbone=True, valid_iters=2)
@@ -99,20 +97,11 @@ def test_a_checkpoint_that_does_not_load_is_an_error(tmp_path, capsys, weights):
 
 def test_a_second_writer_on_one_out_exits_2(tmp_path, capsys):
     out = tmp_path / "out"
-    holder = subprocess.Popen([sys.executable, "-c", "import sys, time\n"
-                               "from rgbnir_jax.cli.folder_lock import hold_folder\n"
-                               "with hold_folder(sys.argv[1], 'eval.py'):\n"
-                               "    print('held', flush=True); time.sleep(120)", str(out)],
-                              cwd=REPO_ROOT, stdout=subprocess.PIPE, text=True)
-    try:
-        assert holder.stdout.readline().strip() == "held"
+    with folder_held_by(out, "eval.py") as pid:
         rc = main(ARGS + ["--methods", "sgbm-rgb", "--out", str(out)])
         line = _one_error_line(capsys)
-        assert rc == 2 and f"in use by eval.py (pid {holder.pid}" in line
+        assert rc == 2 and f"in use by eval.py (pid {pid}" in line
         assert not (out / FRAMES_FILE).exists()
-    finally:
-        holder.kill()
-        holder.wait()
 
 
 def test_a_malformed_calibration_is_one_line(tmp_path, capsys):

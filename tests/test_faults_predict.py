@@ -3,17 +3,14 @@ a collision is an error before any work), one writer per --out, and what `_disp1
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 
-from rgbnir_jax.data import read_pfm, write_pfm, write_png
+from rgbnir_jax.data import write_png
 from rgbnir_jax.predict import __main__ as cli
 from rgbnir_jax.predict.__main__ import main
 
-from conftest import REPO_ROOT, require_shared
+from conftest import cropped_sceneflow, folder_held_by
 
 
 def _pair(h=32, w=48, shift=3, seed=0):
@@ -66,16 +63,7 @@ def test_two_sequences_with_the_same_frame_names(tmp_path, capsys):
 
 
 def test_a_sceneflow_root_with_ids_holding_slashes(tmp_path, capsys):
-    from rgbnir_jax.data import read_png
-
-    src = require_shared("data/sceneflow_sampler") / "FlyingThings3D"
-    scene = tmp_path / "sf" / "FlyingThings3D"
-    for side in ("left", "right"):
-        write_png(scene / "RGB_cleanpass" / side / "0006.png",
-                  read_png(src / "RGB_cleanpass" / side / "0006.png")[150:214, 500:596])
-    for folder in ("disparity", "material_index"):
-        (scene / folder).mkdir(parents=True)
-        write_pfm(scene / folder / "0006.pfm", read_pfm(src / folder / "0006.pfm")[150:214, 500:596])
+    cropped_sceneflow(tmp_path)
     out = tmp_path / "out"
     assert main(["--sequence", str(tmp_path / "sf"), "--method", "sgbm", "--out", str(out)]) == 0
     assert np.load(out / "FlyingThings3D" / "0006.npy").shape == (64, 96)
@@ -86,20 +74,11 @@ def test_a_second_writer_on_one_out_exits_2(tmp_path, capsys):
     write_png(tmp_path / "l.png", left)
     write_png(tmp_path / "r.png", right)
     out = tmp_path / "out"
-    holder = subprocess.Popen([sys.executable, "-c", "import sys, time\n"
-                               "from rgbnir_jax.cli.folder_lock import hold_folder\n"
-                               "with hold_folder(sys.argv[1], 'rgbnir-stereo'):\n"
-                               "    print('held', flush=True); time.sleep(120)", str(out)],
-                              cwd=REPO_ROOT, stdout=subprocess.PIPE, text=True)
-    try:
-        assert holder.stdout.readline().strip() == "held"
+    with folder_held_by(out, "rgbnir-stereo") as pid:
         rc = main(["--left", str(tmp_path / "l.png"), "--right", str(tmp_path / "r.png"), "--method", "sgbm",
                    "--out", str(out)])
-        assert rc == 2 and f"in use by rgbnir-stereo (pid {holder.pid}" in _error_line(capsys)
+        assert rc == 2 and f"in use by rgbnir-stereo (pid {pid}" in _error_line(capsys)
         assert not list(out.glob("*.npy"))
-    finally:
-        holder.kill()
-        holder.wait()
 
 
 def test_invalidated_pixels_are_counted(tmp_path, capsys, monkeypatch):

@@ -8,7 +8,6 @@ import errno
 import json
 import pathlib
 import shutil
-import subprocess
 import sys
 
 import jax.numpy as jnp
@@ -20,7 +19,7 @@ from rgbnir_jax.training import checkpointing
 from rgbnir_jax.training.checkpointing import Checkpointer, CheckpointSaveError
 from rgbnir_jax.training.extract import main as extract_main
 
-from conftest import REPO_ROOT
+from conftest import REPO_ROOT, folder_held_by
 from train_helpers import tiny_config, tiny_flags
 
 sys.path.insert(0, str(REPO_ROOT))
@@ -104,21 +103,12 @@ def test_a_full_disk_is_one_line(tmp_path, monkeypatch, capsys):
 
 def test_a_second_run_on_one_workdir_exits_2(tmp_path, capsys):
     work = tmp_path / "work"
-    holder = subprocess.Popen([sys.executable, "-c", "import sys, time\n"
-                               "from rgbnir_jax.cli.folder_lock import hold_folder\n"
-                               "with hold_folder(sys.argv[1], 'train.py'):\n"
-                               "    print('held', flush=True); time.sleep(120)", str(work)],
-                              cwd=REPO_ROOT, stdout=subprocess.PIPE, text=True)
-    try:
-        assert holder.stdout.readline().strip() == "held"
+    with folder_held_by(work, "train.py") as pid:
         rc = train_py.main(["train.py", "--config", str(REPO_ROOT / "configs/tiny.py"), "--workdir", str(work),
                             *tiny_flags()])
         err = _lines(capsys.readouterr().err)
-        assert rc == 2 and len(err) == 1 and f"in use by train.py (pid {holder.pid}" in err[0], err
+        assert rc == 2 and len(err) == 1 and f"in use by train.py (pid {pid}" in err[0], err
         assert sorted(p.name for p in work.iterdir()) == [".rgbnir.lock"]  # nothing written
-    finally:
-        holder.kill()
-        holder.wait()
 
 
 def test_a_non_finite_loss_is_one_line(tmp_path, capsys):
