@@ -78,6 +78,26 @@ def test_make_disparity_fn_matches_model(model):
                                expected, atol=1e-5)
 
 
+def test_make_disparity_fn_takes_unbatched_images_as_the_model_does(model):
+    fn = rgbnir_jax.make_disparity_fn(model.config, 2)
+    left, right = images(seed=7)
+    out = fn(model.variables, left[0], right[0])  # (H, W, 3) uint8, as model.disparity accepts
+    assert out.shape == (1, 64, 96)
+    np.testing.assert_allclose(out, model.disparity(left, right, 2), atol=1e-5)
+    warm = fn(model.variables, left[0], right[0], init=np.ones((64, 96), np.float32))
+    np.testing.assert_allclose(warm, model.disparity(left, right, 2, init=np.ones((64, 96))), atol=1e-5)
+
+
+def test_make_disparity_fn_with_another_configs_variables_is_one_line_naming_the_config(model):
+    fn = rgbnir_jax.make_disparity_fn(rgbnir_jax.RAFTStereoConfig(), 2)  # not the model's architecture
+    left, right = images()
+    with pytest.raises(ValueError) as error:
+        fn(model.variables, left, right)
+    message = str(error.value)
+    assert "\n" not in message and "RAFTStereoConfig" in message and "model.config" in message, message
+    assert re.search(r"\w+/\S+ has shape \(.*\), the config expects \(", message), message
+
+
 @pytest.mark.parametrize("left, right, message", [
     (np.zeros((2, 2, 32, 32, 3)), np.zeros((2, 2, 32, 32, 3)), "shape"),
     (np.zeros((32, 32)), np.zeros((32, 32)), "shape"),

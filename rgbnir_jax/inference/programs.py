@@ -11,6 +11,9 @@ from __future__ import annotations
 import functools
 from typing import Any, Callable
 
+import re
+
+import flax.errors
 import jax
 import jax.numpy as jnp
 
@@ -46,11 +49,35 @@ def check_kernels(kernels: Any) -> Any:
     return kernels if isinstance(kernels, Kernels) else check_choice(kernels, "kernels", KERNEL_SETS)
 
 
-def _stereo_program(module, iters: int, all_predictions: bool) -> Callable:
+def variables_mismatch(error: flax.errors.FlaxError, config: Any, maker: str) -> ValueError:
+    """A one-line ValueError for variables that do not fit the configuration a program was built for."""
+    text = str(error).split(" (https://")[0]
+    shape = re.search(r'parameter "(\w+)" in "([^"]*)".*expected to generate shape (\([^)]*\)).*has shape '
+                      r'(\([^)]*\))', text)
+    if shape:
+        name, scope, want, got = shape.groups()
+        text = f"{scope.strip('/')}/{name} has shape {got}, the config expects {want}"
+    what = "the image fusion" if config is None else f"the {type(config).__name__} given to {maker}"
+    return ValueError(f"variables do not fit {what} ({text}); build the function with the config the variables "
+                      "were made for, e.g. a loaded model's `model.config`")
+
+
+def _unbatched(images: tuple) -> tuple:
+    """(H, W, C) images (NIR also (H, W)) as batches of one; (N, H, W, C) ones as they are."""
+    if images and images[0].ndim == 3:
+        return tuple(x[None, ..., None] if x.ndim == 2 else x[None] for x in images)
+    return images
+
+
+def _stereo_program(module, iters: int, all_predictions: bool, maker: str) -> Callable:
     factor = module.config.downsample_factor
 
     def disparity_fn(variables, *images, init=None):
         # every image (NIR repeated to 3 channels) edge-padded together to multiples of PAD_DIVISOR
+        images = tuple(jnp.asarray(x) for x in images)
+        if images and images[0].ndim == 3 and init is not None and jnp.ndim(init) == 2:
+            init = jnp.asarray(init)[None]
+        images = _unbatched(images)
         n = images[0].shape[0]
         if any(x.ndim != 4 or x.shape[:3] != images[0].shape[:3] for x in images):
             raise ValueError(f"images must be (N, H, W, C) with equal N, H, W, got {[x.shape for x in images]}")
@@ -64,8 +91,11 @@ def _stereo_program(module, iters: int, all_predictions: bool) -> Callable:
             # padded exactly like the images (edge-replicated, split evenly), then to feature resolution
             padded_init = pad_images(init.astype(jnp.float32)[..., None], PAD_DIVISOR)[0][..., 0]
             flow_init = flow_init_from_disparity(padded_init, factor)
-        _, flow_up = stereo_forward(module, variables, tuple(inputs), iters, all_predictions=all_predictions,
-                                    flow_init=flow_init)
+        try:
+            _, flow_up = stereo_forward(module, variables, tuple(inputs), iters, all_predictions=all_predictions,
+                                        flow_init=flow_init)
+        except flax.errors.FlaxError as error:
+            raise variables_mismatch(error, module.config, maker) from None
         return -crop(flow_up, pads)
 
     return jax.jit(disparity_fn)
@@ -92,12 +122,17 @@ def _cached_program(kind, config, compute_dtype, iters, all_predictions, fusion_
     module = build_module(kind, config, compute_dtype=compute_dtype, kernels=kernels,
                           **({} if kind == "raft_stereo" else {"fusion_stats": fusion_stats}))
     if kind != "image_fusion":
-        return _stereo_program(module, iters, all_predictions)
+        maker = "make_disparity_fn" if kind == "raft_stereo" else "make_feature_fusion_fn"
+        return _stereo_program(module, iters, all_predictions, maker)
 
     @jax.jit
     def fuse_fn(variables, rgb, nir):
-        return image_fusion_forward(module, variables, rgb.astype(jnp.float32), nir.astype(jnp.float32),
-                                    border=border, release_crop=release_crop)
+        rgb, nir = _unbatched((jnp.asarray(rgb), jnp.asarray(nir)))
+        try:
+            return image_fusion_forward(module, variables, rgb.astype(jnp.float32), nir.astype(jnp.float32),
+                                        border=border, release_crop=release_crop)
+        except flax.errors.FlaxError as error:
+            raise variables_mismatch(error, None, "make_image_fusion_fn") from None
 
     return fuse_fn
 
@@ -106,12 +141,15 @@ def make_disparity_fn(config: RAFTStereoConfig, iters: int, *, compute_dtype: An
                       all_predictions: bool = False, kernels: str = "auto") -> Callable:
     """A jitted pure `fn(variables, left, right, init=None) -> disparity` of RAFT-Stereo for your own variables.
 
-    `left`, `right`: (N, H, W, 3), uint8 or float in 0..255, any H and W (edge-padded to multiples of 32,
-    split evenly, and cropped back).  `init`: optional (N, H, W) float32 disparity in pixels to start the
-    refinement from (a warm start, e.g. the previous frame's result).  Returns float32 positive disparity in
-    pixels (= -flow): (N, H, W), or (iters, N, H, W) with `all_predictions`.  Values are not checked inside
-    `jit`; `StereoModel` validates before calling.  Compiles once per input shape.  `compute_dtype`
-    ('float32', 'bfloat16', 'auto') and `kernels` ('auto', 'xla', 'cpu'): see `build_module`.
+    `left`, `right`: (N, H, W, 3) or (H, W, 3) (a batch of one), uint8 or float in 0..255, any H and W
+    (edge-padded to multiples of 32, split evenly, and cropped back).  `init`: optional (N, H, W) (or (H, W))
+    float32 disparity in pixels to start the refinement from (a warm start, e.g. the previous frame's result).
+    Returns float32 positive disparity in pixels (= -flow): (N, H, W), or (iters, N, H, W) with
+    `all_predictions`, as `StereoModel.disparity`.  `config` must be the variables' architecture (a loaded
+    model's `model.config`): variables that do not fit it raise a ValueError naming the first tensor that
+    differs.  Values are not checked inside `jit`; `StereoModel` validates before calling.  Compiles once per
+    input shape.  `compute_dtype` ('float32', 'bfloat16', 'auto') and `kernels` ('auto', 'xla', 'cpu'): see
+    `build_module`.
     """
     return compiled_program("raft_stereo", check_config("raft_stereo", config), iters=check_iters(iters),
                             compute_dtype=parse_compute_dtype(compute_dtype), all_predictions=bool(all_predictions),
@@ -123,8 +161,9 @@ def make_feature_fusion_fn(config: FeatureFusionConfig, iters: int, *, compute_d
                            kernels: str = "auto") -> Callable:
     """A jitted pure `fn(variables, rgb_left, rgb_right, nir_left, nir_right, init=None) -> disparity`.
 
-    RGB (N, H, W, 3) and NIR (N, H, W, 1), uint8 or float in 0..255, any H, W (padded and cropped back);
-    `init` an optional (N, H, W) float32 disparity in pixels to warm-start from.
+    RGB (N, H, W, 3) and NIR (N, H, W, 1) (or unbatched: (H, W, 3) and (H, W) or (H, W, 1)), uint8 or float
+    in 0..255, any H, W (padded and cropped back); `init` an optional (N, H, W) float32 disparity in pixels to
+    warm-start from.  `config` must be the variables' architecture (`model.config`), else a ValueError.
     Returns positive disparity in pixels, float32 (N, H, W), or (iters * len(schedule), N, H, W) with
     `all_predictions`.
     """
@@ -138,7 +177,7 @@ def make_image_fusion_fn(*, compute_dtype: Any = "float32", fusion_stats: str = 
                          release_crop: bool = True, kernels: str = "auto") -> Callable:
     """A jitted pure `fn(variables, rgb, nir) -> fused` of the learned HSV fusion for your own variables.
 
-    rgb (N, H, W, 3) and nir (N, H, W, 1), float or uint8 in 0..255 (not validated inside `jit`: use
+    rgb (N, H, W, 3) and nir (N, H, W, 1) (or (H, W, 3) and (H, W, 1)), float or uint8 in 0..255 (not validated inside `jit`: use
     `ImageFusionModel.fuse` for checked input).  Returns (N, H, W, 3) float32 in 0..255.
     """
     return compiled_program("image_fusion", None, compute_dtype=parse_compute_dtype(compute_dtype),
