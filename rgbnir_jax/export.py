@@ -99,6 +99,8 @@ def _caller(names: tuple[str, ...], shapes: list[tuple], run: Callable) -> Calla
         values = []
         for name, shape, value in zip(names, shapes, arrays):
             value = np.asarray(value, np.float32)
+            if shape[0] == 1 and value.ndim == len(shape) - 1:  # an unbatched image or init: a batch of one
+                value = value[None]
             if value.shape != tuple(shape):
                 raise ValueError(f"{name} must have the exported shape {tuple(shape)}, got {value.shape}")
             values.append(value)
@@ -111,8 +113,9 @@ def _caller(names: tuple[str, ...], shapes: list[tuple], run: Callable) -> Calla
 def load_exported(path) -> Callable:
     """A callable `fn(*images[, init]) -> (N, H, W)` disparity from an `export_stablehlo` file (jax only).
 
-    Inputs are converted to float32 and must have the exported shapes (ValueError naming the input).  The
-    deserialized `jax.export.Exported` is `fn.exported`.
+    Inputs are converted to float32 and must have the exported shapes (ValueError naming the input); with
+    batch 1 an unbatched (H, W, C) image (or (H, W) init) is taken as a batch of one.  The deserialized
+    `jax.export.Exported` is `fn.exported`.
     """
     exported = jax.export.deserialize(bytearray(pathlib.Path(os.fspath(path)).read_bytes()))
     names = _NAMES.get(len(exported.in_avals))
@@ -123,12 +126,36 @@ def load_exported(path) -> Callable:
     return fn
 
 
+def _subgraphs(node):
+    for attribute in node.attribute:
+        if attribute.HasField("g"):
+            yield attribute.g
+        yield from attribute.graphs
+
+
+def drop_unused_initializers(graph) -> set[str]:
+    """Remove, in `graph` and every subgraph (an ONNX `Loop` body), the initializers no node reads: jax2onnx
+    leaves some, and onnxruntime warns about each one when it loads the graph.  Returns the names `graph` and
+    its subgraphs read (a subgraph may read its outer graphs' values)."""
+    used = {name for node in graph.node for name in node.input}
+    used |= {output.name for output in graph.output}
+    for node in graph.node:
+        for subgraph in _subgraphs(node):
+            used |= drop_unused_initializers(subgraph)
+    kept = [init for init in graph.initializer if init.name in used]
+    if len(kept) != len(graph.initializer):
+        del graph.initializer[:]
+        graph.initializer.extend(kept)
+    return used
+
+
 def to_onnx(model, path, *, height: int, width: int, iters: int, batch: int = 1, warm_start: bool = False,
             opset: int = 23) -> pathlib.Path:
     """Write the model's disparity program as an ONNX graph (through `jax2onnx`; extra `[export]`).
 
     Arguments as `export_stablehlo`; `opset` the ONNX opset.  The graph's inputs are named as in the module
-    doc, its output `disparity` (N, H, W) float32.  Returns the path written (one self-contained file).
+    doc, its output `disparity` (N, H, W) float32.  Returns the path written (one self-contained file, the
+    initializers no node reads left out).
     Raises ValueError for a bfloat16 model: jax2onnx 0.17.1 writes its refinement `Loop` with float32
     outputs declared bfloat16, which onnxruntime refuses to load (the `jax.export` artifact has no such limit).
     """
@@ -144,18 +171,19 @@ def to_onnx(model, path, *, height: int, width: int, iters: int, batch: int = 1,
     flat = lambda *arrays: jax.core.eval_jaxpr(closed.jaxpr, closed.consts, *arrays)[0]
     proto = convert(flat, list(specs.values()), input_names=list(specs), output_names=[OUTPUT_NAME],
                     model_name=type(model).__name__, opset=check_positive_int(opset, "opset"))
+    drop_unused_initializers(proto.graph)
     return _write(path, proto.SerializeToString())
 
 
 def load_onnx(path, *, threads: int | None = None) -> Callable:
     """An onnxruntime (CPU) callable `fn(*images[, init]) -> (N, H, W)` numpy disparity from a `to_onnx` file.
 
-    `threads`: intra-op threads (default: onnxruntime's choice).  The session is `fn.session`.
+    Inputs as `load_exported`'s callable takes them.  `threads`: intra-op threads (default: onnxruntime's
+    choice).  The session is `fn.session`.
     """
     import onnxruntime  # optional dependency: the [export] extra
 
     options = onnxruntime.SessionOptions()
-    options.log_severity_level = 3  # the converter leaves unused initialisers that onnxruntime warns about
     if threads is not None:
         options.intra_op_num_threads = check_positive_int(threads, "threads")
     session = onnxruntime.InferenceSession(os.fspath(path), options, providers=["CPUExecutionProvider"])

@@ -55,6 +55,8 @@ def test_stablehlo_round_trip_realtime(realtime, tmp_path):
     assert out.shape == (1, H, W)
     assert np.abs(out - expected).max() < TOLERANCE
     assert np.abs(expected).max() > 0.01  # not a trivially zero answer
+    np.testing.assert_array_equal(np.asarray(fn(left[0].astype(np.uint8), right[0].astype(np.uint8))),
+                                  np.asarray(fn(left.astype(np.uint8), right.astype(np.uint8))))  # (H, W, 3)
     with pytest.raises(ValueError, match="right"):
         fn(left, right[:, :-1])
     with pytest.raises(ValueError, match="2 inputs"):
@@ -104,13 +106,14 @@ def test_bad_arguments_are_refused_naming_them(realtime, tmp_path):
                                 iters=1)
 
 
-def test_onnx_round_trip_realtime(realtime, tmp_path):
+def test_onnx_round_trip_realtime(realtime, tmp_path, capfd):
     pytest.importorskip("jax2onnx")
     onnxruntime = pytest.importorskip("onnxruntime")
     path = export.to_onnx(realtime, tmp_path / "realtime.onnx", height=H, width=W, iters=ITERS)
-    options = onnxruntime.SessionOptions()
-    options.log_severity_level = 3
-    session = onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+    capfd.readouterr()
+    session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])  # default logging
+    warnings = capfd.readouterr().err
+    assert "Removing initializer" not in warnings, warnings[:2000]  # the unused ones are not written
     assert [(i.name, i.shape, i.type) for i in session.get_inputs()] == \
         [("left", [1, H, W, 3], "tensor(float)"), ("right", [1, H, W, 3], "tensor(float)")]
     assert [(o.name, o.shape) for o in session.get_outputs()] == [("disparity", [1, H, W])]
