@@ -6,7 +6,8 @@ directory written by `model.save`, a mapping name -> array with or without `modu
 (random) weights drawn with each layer's declared initialiser (`rgbnir_jax.models.init`), with a
 `RandomWeightsWarning`.  The configuration is
 guessed from the tensors when not given, and the feature-fusion model starts from a RAFT-Stereo checkpoint of
-any kind of source, as the paper's training does.
+any kind of source, as the paper's training does; so does HSVNet's encoder (from the checkpoint's `fnet`,
+`hsvnet_from_raft_stereo`).
 """
 
 from __future__ import annotations
@@ -124,6 +125,54 @@ def from_raft_stereo(state: Mapping[str, Any], config: FeatureFusionConfig, seed
     return jax.tree_util.tree_unflatten(treedef, out), copied
 
 
+def fnet_keys_for_hsvnet() -> dict[str, str]:
+    """HSVNet parameter -> RAFT-Stereo tensor it starts from: `encoder.X` <- `fnet.X` for every conv.
+
+    The release's HSVNet encoder is `BasicEncoder(downsample=2, output_dim=256)` (net/image_fusion.py), the
+    same module as RAFT-Stereo's `fnet = BasicEncoder(output_dim=256, norm_fn="instance", downsample=2)`
+    (core/raft_stereo.py) but with batch norm: their 16 convolutions (`conv1` 7x7 3->64, `layer{1,2,3}.{0,1}.
+    conv{1,2}`, `layer{2,3}.0.downsample.0` 1x1, `conv2` 1x1 128->256; weight and bias each) share names and
+    shapes.  The instance norms of `fnet` have no parameters, so HSVNet's batch norms (`norm1`, `*.norm{1,2,3}`:
+    scale, bias, running mean and variance) have nothing to come from and start fresh.
+    """
+    leaves = jax.tree_util.tree_flatten_with_path(variable_shapes("image_fusion", None))[0]
+    keys = [torch_key(path_names(path)) for path, _ in leaves]
+    return {k: "fnet." + k[len("encoder."):] for k in keys
+            if k.startswith("encoder.") and k.rsplit(".", 1)[-1] in ("weight", "bias")
+            and k.rsplit(".", 2)[-2].startswith(("conv", "0"))}
+
+
+def hsvnet_from_raft_stereo(state: Mapping[str, Any], seed: int = 0) -> tuple[Any, dict[str, str]]:
+    """HSVNet started as the paper starts it (Sec. 4.1): its encoder from a RAFT-Stereo checkpoint's `fnet`.
+
+    The convolutions of `encoder` are copied from `fnet` (`fnet_keys_for_hsvnet`); everything else (the
+    encoder's batch norms, `fusion`, `channel_reduction`) keeps the fresh initialisation of `seed`.  `fnet` must
+    come from an `n_downsample = 2` model (the released standard checkpoints) for its strides to be HSVNet's;
+    the shapes do not tell.  Returns `(variables, copied)`, `copied` mapping each loaded HSVNet key to its
+    RAFT-Stereo key.  Raises ValueError when `state` has no `fnet` (the realtime model's shared backbone).
+    """
+    state = strip_module_prefix(state)
+    wanted = fnet_keys_for_hsvnet()
+    absent = [raft for raft in wanted.values() if raft not in state]
+    if absent:
+        raise ValueError(f"state: no RAFT-Stereo fnet to start HSVNet's encoder from ({len(absent)} of "
+                         f"{len(wanted)} fnet tensors missing, e.g. {absent[0]}; the realtime checkpoint has none)")
+    leaves, treedef = jax.tree_util.tree_flatten_with_path(
+        fresh_variables(declared_shapes("image_fusion", None), seed))
+    out, copied = [], {}
+    for path, value in leaves:
+        names = path_names(path)
+        key = torch_key(names)
+        if key in wanted:
+            try:
+                value = jnp.asarray(to_flax_array(state[wanted[key]], names[-1], value.shape))
+            except ValueError as err:
+                raise ValueError(f"state: {wanted[key]} cannot start {key}: {err}") from None
+            copied[key] = wanted[key]
+        out.append(value)
+    return jax.tree_util.tree_unflatten(treedef, out), copied
+
+
 def load_variables(kind: str, source: Source, config: Any = None, *, seed: int = 0) -> tuple[Any, Any]:
     """`(config, variables)` of a model `kind` from any source (see the module doc); the one dispatch."""
     guess = {"raft_stereo": guess_stereo_config, "feature_fusion": guess_feature_fusion_config,
@@ -148,6 +197,8 @@ def load_variables(kind: str, source: Source, config: Any = None, *, seed: int =
         return config, fresh_variables(shapes, seed)
     if kind == "feature_fusion" and is_raft_stereo_state(state):
         return config, from_raft_stereo(state, config, seed)[0]
+    if kind == "image_fusion" and "cnet.conv1.weight" in strip_module_prefix(state):
+        return config, hsvnet_from_raft_stereo(state, seed)[0]
     what = "state dict" if isinstance(source, Mapping) else f"checkpoint {source}"
     variables, _ = state_dict_to_variables(state, variable_shapes(kind, config), what=what,
                                            ignore_prefixes=unused_reference_prefixes(config))
@@ -194,7 +245,9 @@ def load_image_fusion_model(source: Source = None, compute_dtype: Any = "float32
     """HSVNet ready for `fuse(rgb, nir)` -> (N, H, W, 3) float32 in 0..255.
 
     Args:
-      source: any checkpoint source, e.g. the release's `model_image_fusion.pth`; None for fresh weights.
+      source: any checkpoint source, e.g. the release's `model_image_fusion.pth`; None for fresh weights; a
+        RAFT-Stereo checkpoint (detected by its context stem) starts HSVNet's encoder from its `fnet`, the rest
+        fresh (`hsvnet_from_raft_stereo`: the paper's start).
       compute_dtype: 'float32', 'bfloat16' or 'auto' (the HSV blend and the guided filter stay float32).
       kernels: see `load_stereo_model`.
       fusion_stats, border, release_crop: see `ImageFusionModel`.
