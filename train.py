@@ -10,14 +10,17 @@ damaged checkpoint, a full disk, running out of memory or a non-finite loss is o
 
 from __future__ import annotations
 
+import difflib
+import importlib.util
 import pathlib
+import re
 import sys
 import warnings
 
 from absl import flags, logging
 from ml_collections import config_flags
 
-from rgbnir_jax.cli import run_command
+from rgbnir_jax.cli import one_line, run_command
 from rgbnir_jax.cli.compile_cache import FLAG_HELP, setup_command_line
 from rgbnir_jax.inference import RandomWeightsWarning
 from rgbnir_jax.training.config import validate
@@ -59,7 +62,9 @@ def main(argv=None) -> int:
         try:
             rest = fv(argv)
         except flags.Error as error:
-            raise ValueError(str(error)) from error
+            raise ValueError(_clean_flag_error(str(error))) from error
+        except (KeyError, AttributeError, IndexError) as error:  # an override of a key the config does not have
+            raise ValueError(_unknown_key(argv) or one_line(error)) from error
         if len(rest) > 1:
             raise ValueError(f"unexpected arguments: {rest[1:]}")
         config, workdir = f["config"].value, f["workdir"].value
@@ -81,6 +86,70 @@ def main(argv=None) -> int:
     return run_command("train.py", body, debug="--debug" in argv, interrupted=lambda: (
         f"the same command resumes from the last checkpoint in {f['workdir'].value}"),
         memory_hint=lambda: _memory_hint(f["config"].value))
+
+
+def _clean_flag_error(text: str) -> str:
+    """absl's message for an override of the wrong type, e.g. `--config.batch_size=abc: 'abc' is not an int`."""
+    text = re.sub(r"^flag ", "", text.strip())
+    return re.sub(r"(?:invalid literal for (\w+)\(\)(?: with base \d+)?|could not convert string to (\w+)): (.+)$",
+                  lambda m: f"{m.group(3)} is not a valid {m.group(1) or m.group(2)}", text)
+
+
+def _config_paths(node, prefix: str = "") -> list[str]:
+    """Every key of a config as a dotted path (`optim.learning_rate`, `data.mixed[0].root`), sections too."""
+    paths = []
+    items = node.items() if hasattr(node, "items") else ()
+    for name, value in items:
+        path = f"{prefix}{name}"
+        paths.append(path)
+        if hasattr(value, "items"):
+            paths += _config_paths(value, path + ".")
+        elif isinstance(value, (list, tuple)):
+            for i, item in enumerate(value):
+                if hasattr(item, "items"):
+                    paths += _config_paths(item, f"{path}[{i}].")
+    return paths
+
+
+def _load_config(argv: list[str]):
+    """The config file's `get_config()` before overrides, or None when it cannot be had."""
+    for i, arg in enumerate(argv):
+        spec = arg.split("=", 1)[1] if arg.startswith("--config=") else (
+            argv[i + 1] if arg == "--config" and i + 1 < len(argv) else None)
+        if spec is None:
+            continue
+        path, _, option = spec.partition(":")
+        try:
+            module_spec = importlib.util.spec_from_file_location("_train_config", path)
+            module = importlib.util.module_from_spec(module_spec)
+            module_spec.loader.exec_module(module)
+            return module.get_config(option) if option else module.get_config()
+        except Exception:  # noqa: BLE001 -- only for a suggestion; absl reports the real problem
+            return None
+    return None
+
+
+def _unknown_key(argv: list[str]) -> str | None:
+    """'--config.learning_rate: the config has no such key; did you mean --config.optim.learning_rate?' for
+    the first override naming no key of the config, with the keys of that name elsewhere (or close to it)."""
+    config = _load_config(argv)
+    if config is None:
+        return None
+    paths = _config_paths(config)
+    for arg in argv:
+        if not arg.startswith("--config."):
+            continue
+        key = arg[len("--config."):].split("=", 1)[0]
+        if key in paths:
+            continue
+        leaf = key.rsplit(".", 1)[-1]
+        found = [p for p in paths if p.rsplit(".", 1)[-1] == leaf]
+        found = found or difflib.get_close_matches(key, paths, n=3, cutoff=0.75)
+        found = found or [p for p in paths if difflib.get_close_matches(leaf, [p.rsplit(".", 1)[-1]], cutoff=0.8)]
+        hint = f"; did you mean {' or '.join('--config.' + p for p in found[:3])}?" if found else (
+            "; the keys and their sections are in rgbnir_jax/training/config.py")
+        return f"--config.{key}: the config has no such key{hint}"
+    return None
 
 
 def _memory_hint(config) -> str:

@@ -320,8 +320,12 @@ def test_a_mistake_is_one_line_and_exit_2(argv, names, tmp_path, monkeypatch):
 
 TRAIN_MISTAKES = [  # train.py's
     (["--config", "configs/nope.py", "--workdir", "w"], "--config: configs/nope.py is not a file"),
-    (["--config", "configs/tiny.py", "--workdir", "w", "--config.num_stepz=3"], 'Did you mean "num_steps"'),
+    (["--config", "configs/tiny.py", "--workdir", "w", "--config.num_stepz=3"], "did you mean --config.num_steps?"),
     (["--config", "configs/tiny.py", "--workdir", "w", "--config.batch_size=-1"], "batch_size"),
+    (["--config", "configs/tiny.py", "--workdir", "w", "--config.learning_rate=1e-3"],  # one level off
+     "--config.learning_rate: the config has no such key; did you mean --config.optim.learning_rate?"),
+    (["--config", "configs/tiny.py", "--workdir", "w", "--config.batch_size=abc"],
+     "--config.batch_size=abc: 'abc' is not a valid int"),
     (["--config", "configs/raft_stereo.py", "--workdir", "w", "--config.data.train.root=no/such"], "no/such"),
     (["--config", "configs/tiny.py"], "--workdir are required"),
 ]

@@ -20,7 +20,10 @@ USER_ERRORS = (ValueError, KeyError, AttributeError, TypeError, OSError, ImportE
 def one_line(error: BaseException) -> str:
     """The error's message on one line (config_dict quotes its KeyErrors and adds newlines)."""
     text = str(error.args[0]) if isinstance(error, (KeyError, AttributeError)) and error.args else str(error)
-    return " ".join(text.strip("'\"").replace("\\n", " ").replace("\\'", "'").split())
+    text = text.strip()
+    while len(text) > 1 and text[0] == text[-1] and text[0] in "'\"":  # a quoted key, not a value's closing quote
+        text = text[1:-1]
+    return " ".join(text.replace("\\n", " ").replace("\\'", "'").split())
 
 
 def is_out_of_memory(error: BaseException) -> bool:
