@@ -65,8 +65,14 @@ class BatchStatNorm(nn.Module):
         return y.astype(x.dtype)
 
 
-def _conv1x1(features: int, name: str, dtype: Any, kernels: Kernels):
-    return conv2d(features, 1, padding=0, dtype=dtype, kernels=kernels, name=name)
+# The release's initialisation of the branches' convolution weights (net/fusion.py; biases keep PyTorch's
+# default, batch norms scale 1, bias 0): local kaiming_normal_(mode="fan_out", nonlinearity="relu"),
+# global xavier_normal_ then x 0.1.
+BRANCH_INIT = {"local": "kaiming_fan_out", "global": "xavier_normal_0.1"}
+
+
+def _conv1x1(features: int, name: str, dtype: Any, kernels: Kernels, init: str = "torch"):
+    return conv2d(features, 1, padding=0, dtype=dtype, init=init, kernels=kernels, name=name)
 
 
 class AttentionBranch(nn.Module):
@@ -74,7 +80,7 @@ class AttentionBranch(nn.Module):
 
     `branch="local"`: on (B,H,W,C) itself, BN eps 1e-5 -> (B,H,W,C).  `branch="global"`: on the spatial mean
     (computed in float32), BN eps 1e-3 -> (B,1,1,C).  Layer names `{branch}_conv1`, `{branch}_bn1`, ... as the
-    release's.
+    release's; conv weights initialised as `BRANCH_INIT[branch]`.
     """
 
     branch: str
@@ -89,9 +95,10 @@ class AttentionBranch(nn.Module):
     def __call__(self, x):
         eps = 1e-5 if self.branch == "local" else 1e-3
         y = x if self.branch == "local" else jnp.mean(x.astype(jnp.float32), axis=(1, 2), keepdims=True)
-        y = _conv1x1(self.channels // self.reduction, f"{self.branch}_conv1", self.dtype, self.kernels)(y)
+        init = BRANCH_INIT[self.branch]
+        y = _conv1x1(self.channels // self.reduction, f"{self.branch}_conv1", self.dtype, self.kernels, init)(y)
         y = nn.relu(BatchStatNorm(eps, self.stats, self.views, name=f"{self.branch}_bn1")(y))
-        y = _conv1x1(self.channels, f"{self.branch}_conv2", self.dtype, self.kernels)(y)
+        y = _conv1x1(self.channels, f"{self.branch}_conv2", self.dtype, self.kernels, init)(y)
         return BatchStatNorm(eps, self.stats, self.views, name=f"{self.branch}_bn2")(y)
 
 

@@ -6,7 +6,12 @@ Every layer names the PyTorch initialisation its reference layer gets (`declared
   (`kaiming_uniform_(a=sqrt(5))` reduces to that);
 - "kaiming_fan_out": `nn.init.kaiming_normal_(mode='fan_out', nonlinearity='relu')`, normal with std
   sqrt(2 / fan_out), which the reference's encoders apply to each of their convolutions (core/extractor.py);
+- "xavier_normal_0.1": `nn.init.xavier_normal_` then `weight *= 0.1`, normal with std
+  0.1 * sqrt(2 / (fan_in + fan_out)), which the release gives its global attention's convolutions
+  (net/fusion.py `GlobalAttentionModule`);
 - "ones", "zeros": norm scales and biases.
+
+Fans count the kernel's receptive field as PyTorch does: fan_in = in * k * k, fan_out = out * k * k.
 
 The declared kind travels with the parameter as flax metadata (`Declared`, unboxed when the model runs), so
 `fresh_variables` can read it from `jax.eval_shape(module.init, ...)` and draw every leaf with numpy: a fresh
@@ -24,7 +29,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-KINDS = ("torch", "kaiming_fan_out", "ones", "zeros")
+KINDS = ("torch", "kaiming_fan_out", "xavier_normal_0.1", "ones", "zeros")
+NORMAL_KINDS = ("kaiming_fan_out", "xavier_normal_0.1")
 
 
 class Declared(flax.struct.PyTreeNode, nn.meta.AxisMetadata):
@@ -48,8 +54,13 @@ class Declared(flax.struct.PyTreeNode, nn.meta.AxisMetadata):
         return self
 
 
-def _std_or_bound(kind: str, fan_in: int, fan_out: int) -> float:
-    return (2.0 / fan_out) ** 0.5 if kind == "kaiming_fan_out" else 1.0 / fan_in ** 0.5
+def std_or_bound(kind: str, fan_in: int, fan_out: int) -> float:
+    """The normal kinds' standard deviation, or the uniform bound of "torch"."""
+    if kind == "kaiming_fan_out":
+        return (2.0 / fan_out) ** 0.5
+    if kind == "xavier_normal_0.1":
+        return 0.1 * (2.0 / (fan_in + fan_out)) ** 0.5
+    return 1.0 / fan_in ** 0.5
 
 
 def declared(kind: str, *, fan_in: int = 1, fan_out: int = 1) -> Callable:
@@ -58,10 +69,10 @@ def declared(kind: str, *, fan_in: int = 1, fan_out: int = 1) -> Callable:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
 
     def init(key, shape, dtype=jnp.float32):
-        s = _std_or_bound(kind, fan_in, fan_out)
+        s = std_or_bound(kind, fan_in, fan_out)
         if kind == "torch":
             value = jax.random.uniform(key, shape, dtype, -s, s)
-        elif kind == "kaiming_fan_out":
+        elif kind in NORMAL_KINDS:
             value = s * jax.random.normal(key, shape, dtype)
         else:
             value = (jnp.ones if kind == "ones" else jnp.zeros)(shape, dtype)
@@ -73,10 +84,10 @@ def declared(kind: str, *, fan_in: int = 1, fan_out: int = 1) -> Callable:
 def _draw(leaf, path, rng: np.random.Generator):
     if isinstance(leaf, Declared):
         spec, kind = leaf.value, leaf.kind
-        s = _std_or_bound(kind, leaf.fan_in, leaf.fan_out)
+        s = std_or_bound(kind, leaf.fan_in, leaf.fan_out)
         if kind == "torch":
             value = rng.uniform(-s, s, spec.shape)
-        elif kind == "kaiming_fan_out":
+        elif kind in NORMAL_KINDS:
             value = s * rng.standard_normal(spec.shape)
         else:
             value = np.full(spec.shape, 1.0 if kind == "ones" else 0.0)
