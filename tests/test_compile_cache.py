@@ -104,6 +104,27 @@ def test_a_slow_compilation_says_so_while_it_runs(capsys):
     assert capsys.readouterr().err == ""
 
 
+def test_an_open_progress_bar_says_compiling_on_any_stderr():
+    """Not only on a terminal: a bar in a log (here a StringIO) says what it waits for, then goes back."""
+    import io
+
+    from tqdm import tqdm
+
+    log = io.StringIO()
+    with tqdm(total=3, desc="train", file=log) as bar:
+        with compile_cache.announce_compile("the train step"):
+            assert bar.desc == "train (compiling the train step)"
+        assert bar.desc == "train"
+        announcer = compile_cache._Announcer(0.05, when=lambda: False)  # stderr not a terminal
+        event = "/jax/core/compile/backend_compile_duration"
+        announcer.on_scalar(event, 0.0, fun_name="jit(slow)")
+        time.sleep(0.5)
+        assert bar.desc == "train (compiling jit(slow))"
+        announcer.on_duration(event, 2.5, fun_name="jit(slow)")
+        assert bar.desc == "train"
+    assert "train (compiling the train step)" in log.getvalue() and "(compiling jit(slow))" in log.getvalue()
+
+
 def _run(args: list[str], env: dict, cwd: pathlib.Path) -> dict:
     proc = subprocess.run([sys.executable, "-c", RUNNER, *args], env=env, cwd=cwd, capture_output=True, text=True,
                           timeout=300)

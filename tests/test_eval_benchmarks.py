@@ -75,7 +75,10 @@ def test_eval_scores_the_rgb_methods_on_a_middlebury_folder(tmp_path, capsys):
     assert "running 2 methods: raft-rgb, sgbm-rgb" in printed
     assert "skipped raft-nir, feature-fusion: Middlebury 2014 is an RGB benchmark" in printed
     assert "Middlebury bad 2.0: error > 2 px" in printed
-    results = json.loads((out / "results.json").read_text())["all"]
+    everything = json.loads((out / "results.json").read_text())
+    assert set(everything) == {"middlebury", "all"}  # the benchmark names the condition column, not "unknown"
+    assert (out / "figure_middlebury.png").exists()
+    results = everything["all"]
     sgbm = results["sgbm-rgb"]
     assert sgbm["bench_epe"] < 0.1 and sgbm["bench_bad"] == 0.0  # a pure shift SGBM finds exactly
     assert sgbm["depth_mae"] < 0.05  # Z = f B / (d + doffs) = 500 * 0.1 / (6 + 4) = 5 m

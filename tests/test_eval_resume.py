@@ -46,8 +46,11 @@ def test_resume_after_crash_recomputes_nothing_done(sequence, tmp_path):
     with open(tmp_path / "run" / FRAMES_FILE, "a") as f:
         f.write('{"kind": "result", "ind')  # a torn line, as a kill in the middle of a write leaves it
 
-    resumed = CountingRunner()
-    records = evaluate(sequence, resumed, METHODS, tmp_path / "run", identity="seq", progress=False)
+    resumed, said = CountingRunner(), []
+    records = evaluate(sequence, resumed, METHODS, tmp_path / "run", identity="seq", progress=False,
+                       say=said.append)
+    assert said == [f"resuming {tmp_path / 'run'}: 1 of 4 frames already evaluated (their results in "
+                    f"{FRAMES_FILE} are reused), 3 to go"]  # 5 results of 3 methods: one whole frame
     assert not set(resumed.calls) & set(done)
     assert len(resumed.calls) == total - 5
     assert report.aggregate(records) == ref
@@ -104,3 +107,17 @@ def test_bad_frames_are_counted(sequence, tmp_path):
     text = paths[2].read_text()
     assert "OpenCV StereoSGBM 3-way" in text  # the source column
     assert "unreadable: 1" in text and "without LiDAR points (no depth metrics): 1" in text
+
+
+def test_the_bar_says_what_compiles_names_its_units_and_ends_its_line_before_an_interrupt(sequence, tmp_path,
+                                                                                            capsys):
+    import re
+
+    evaluate(sequence, MethodRunner(), METHODS, tmp_path / "bar", identity="seq", progress=True)
+    err = capsys.readouterr().err
+    assert "eval: sgbm-ycbcr (compiling for 48 x 64)" in err  # a jnp fusion's first call at this size
+    assert "eval: sgbm-rgb (compiling" not in err  # OpenCV only: nothing to compile
+    assert re.search(r"sgbm-rgb \d+\.\d\d m RMSE, sgbm-nir \d+\.\d\d m RMSE", err), err  # not "=6.70m"
+    with pytest.raises(KeyboardInterrupt):
+        evaluate(sequence, CountingRunner(crash_at=4), METHODS, tmp_path / "stop", identity="seq", progress=True)
+    assert capsys.readouterr().err.endswith("\n")  # the bar's line is ended: the interrupt message stays visible

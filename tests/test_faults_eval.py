@@ -125,3 +125,21 @@ def test_out_of_memory_names_the_frame_and_what_to_lower(tmp_path, capsys, monke
     line = _one_error_line(capsys)
     assert rc == 2 and "out of memory (could not allocate 5.00 GB); on the 32 x 32 frame" in line, line
     assert "evaluate smaller frames" in line
+
+
+def test_ctrl_c_says_how_many_frames_are_saved_and_how_to_resume(tmp_path, capsys, monkeypatch):
+    import rgbnir_jax.evaluation.cli as cli
+
+    real = cli.evaluate
+
+    def interrupted(dataset, runner, methods, out, **kwargs):  # one frame done, then Ctrl-C
+        real(cli._FirstFrames(dataset, 1), runner, methods, out, **kwargs)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "evaluate", interrupted)
+    out = tmp_path / "out"
+    args = ARGS + ["--max-frames", "2", "--methods", "sgbm-rgb", "--out", str(out)]
+    assert main(args) == 130
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == (f"eval.py: interrupted; results of 1 frame are saved in {out}; run the same command "
+                       "again to resume from there (--fresh starts over)"), err

@@ -12,10 +12,11 @@ folder given to JAX itself (`JAX_COMPILATION_CACHE_DIR`, or `jax.config`) is use
 thresholds.  The folder is not bounded in size (JAX's size limit needs the `filelock` package): delete it to
 reclaim the space, nothing else lives there.  `python -m benchmarks` never calls this: it measures compilation.
 
-While a program compiles for longer than `SLOW_COMPILE_S`, `compiling jit(name) ...` is on stderr, and when it
-is done, how long it took (or that it came from the cache), when stderr is a terminal (like the progress bars;
-a log or a test's captured output stays as it was).  `announce_compile(what)` names one piece of work
-unconditionally, such as the trainer's ahead-of-time compilation of its step.
+While a program compiles for longer than `SLOW_COMPILE_S`, every open progress bar's description says
+`(compiling jit(name))` until it is done; when stderr is a terminal, `compiling jit(name) ...` and then how
+long it took (or that it came from the cache) are also lines on stderr (a log or a test's captured output
+keeps only the bars).  `announce_compile(what)` names one piece of work unconditionally, such as the
+trainer's ahead-of-time compilation of its step: a line before and after, and the open bars say it meanwhile.
 """
 
 from __future__ import annotations
@@ -91,12 +92,34 @@ def _stderr_is_terminal() -> bool:
         return False
 
 
+def _open_bars() -> list:
+    """The progress bars (tqdm) open and shown in this process."""
+    return [bar for bar in list(getattr(tqdm, "_instances", ())) if not getattr(bar, "disable", True)]
+
+
+def bars_say(text: str) -> list:
+    """Add `(text)` to every open progress bar's description and redraw it; returns what `bars_restore` takes."""
+    said = []
+    for bar in _open_bars():
+        desc = bar.desc.rstrip(": ")
+        said.append((bar, bar.desc))
+        bar.set_description_str(f"{desc} ({text})" if desc else text, refresh=True)
+    return said
+
+
+def bars_restore(said: list) -> None:
+    """Put back the descriptions `bars_say` changed (on bars still open)."""
+    for bar, desc in said:
+        if not getattr(bar, "disable", True):
+            bar.set_description_str(desc, refresh=True)
+
+
 class _Announcer:
-    """Prints `compiling NAME ...` for a compilation still running after `after_s`, then its time.
+    """Says `compiling NAME` for a compilation still running after `after_s`: in the open progress bars'
+    descriptions, and while `when()` (stderr is a terminal) as a line, then its time.
 
     Fed by JAX's monitoring events, per thread (compilations of different threads do not interleave their
-    state); only while `when()` (stderr is a terminal); quiet inside `announce_compile`, which names the work
-    itself."""
+    state); quiet inside `announce_compile`, which names the work itself."""
 
     def __init__(self, after_s: float, when=_stderr_is_terminal):
         self.after_s, self.when = after_s, when
@@ -108,7 +131,7 @@ class _Announcer:
         tqdm.write(text, file=sys.stderr)  # keeps an open progress bar intact
 
     def on_scalar(self, event: str, value: float, **kwargs) -> None:
-        if event != _COMPILE_EVENT or getattr(self.local, "quiet", 0) or not self.when():
+        if event != _COMPILE_EVENT or getattr(self.local, "quiet", 0):
             return
         name = str(kwargs.get("fun_name", "a program"))
         state = {"name": name, "shown": False, "hit": False}
@@ -123,7 +146,9 @@ class _Announcer:
             if state.get("done"):
                 return
             state["shown"] = True
-        self.write(f"compiling {state['name']} ...")
+            state["bars"] = bars_say(f"compiling {state['name']}")
+        if self.when():
+            self.write(f"compiling {state['name']} ...")
 
     def on_event(self, event: str, **kwargs) -> None:
         state = getattr(self.local, "current", None)
@@ -139,7 +164,8 @@ class _Announcer:
         with self.lock:
             state["done"] = True
             shown = state["shown"]
-        if shown:
+            bars_restore(state.get("bars", []))
+        if shown and self.when():
             how = "loaded from the compilation cache" if state["hit"] else "compiled"
             self.write(f"{how} {state['name']} in {duration:.1f} s")
 
@@ -167,8 +193,10 @@ def announce_slow_compiles(after_s: float = SLOW_COMPILE_S) -> None:
 @contextlib.contextmanager
 def announce_compile(what: str) -> Iterator[None]:
     """`compiling <what> ...` on stderr, then `compiled in X s` (`loaded from the compilation cache in X s`
-    when every program it needed came from the cache) once the block is done."""
-    print(f"compiling {what} ...", file=sys.stderr, flush=True)
+    when every program it needed came from the cache) once the block is done; meanwhile the open progress
+    bars' descriptions say `(compiling <what>)`."""
+    tqdm.write(f"compiling {what} ...", file=sys.stderr)  # keeps an open progress bar intact
+    said = bars_say(f"compiling {what}")
     thread, seen = threading.get_ident(), set()
 
     def on_event(event: str, **kwargs) -> None:
@@ -187,8 +215,9 @@ def announce_compile(what: str) -> Iterator[None]:
         getattr(jax.monitoring, "unregister_event_listener", lambda _: None)(on_event)
         if announcer is not None:
             announcer.local.quiet -= 1
+        bars_restore(said)
     how = "loaded from the compilation cache" if seen == {_CACHE_HIT_EVENT} else "compiled"
-    print(f"{how} in {seconds:.1f} s", file=sys.stderr, flush=True)
+    tqdm.write(f"{how} in {seconds:.1f} s", file=sys.stderr)
 
 
 def setup_command_line(enabled: bool = True) -> pathlib.Path | None:

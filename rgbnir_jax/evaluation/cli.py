@@ -16,7 +16,7 @@ from . import checkpoints, figures, report
 from .export import FusedExporter
 from .methods import LEARNED_FUSION_MODES, METHODS, MethodRunner, select_methods
 from .metrics import DEFAULT_MAX_DEPTH_M
-from .runner import CURRENT, evaluate
+from .runner import CURRENT, FRAMES_FILE, evaluate, read_records
 from .sequence import ProceduralSequence
 
 DEFAULT_OUT = pathlib.Path("out/eval")
@@ -96,11 +96,21 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     setup_command_line(not args.no_compile_cache)  # before anything compiles (rgbnir_jax/cli/compile_cache.py)
     return run_command("eval.py", lambda: _run(args), debug=args.debug,
-                       interrupted=lambda: f"the per-frame results so far are in {args.out}; the same command "
-                                           "resumes",
+                       interrupted=lambda: _interrupted(args.out),
                        memory_hint=lambda: f"on {CURRENT.get('frame', 'the first frame')}; evaluate "
                                            "smaller frames (--size, or a downscaled --data), fewer --iters / "
                                            "--feature-fusion-iters")
+
+
+def _interrupted(out) -> str:
+    """Where an interrupted evaluation stopped and how to go on (the line after `eval.py: interrupted; `)."""
+    try:
+        frames = len({r["index"] for r in read_records(pathlib.Path(out) / FRAMES_FILE)})
+    except Exception:  # noqa: BLE001 -- the records are not readable: say where they are anyway
+        frames = None
+    saved = "" if frames is None else f"results of {frames} frame{'s' * (frames != 1)} are "
+    return (f"{saved or 'the per-frame results so far are '}saved in {out}; run the same command again to resume "
+            "from there (--fresh starts over)")
 
 
 def _run(args) -> int:

@@ -125,9 +125,18 @@ def _prepare_out(out: pathlib.Path, info: dict, methods: dict[str, dict], fresh:
     run_path.write_text(json.dumps({**info, "methods": {**recorded, **methods}}, indent=1))
 
 
+def condition_of(frame: dict) -> str:
+    """The frame's lighting condition; a standard RGB benchmark's frames (no lighting label) are named after
+    their benchmark (`middlebury`, `eth3d`, `kitti2015`, ...), other unlabelled frames `unknown`."""
+    condition = str(frame.get("condition") or "unknown")
+    if condition == "unknown" and frame.get("benchmark"):
+        return str(frame["benchmark"])
+    return condition
+
+
 def _figure_dir(out: pathlib.Path, frame: dict, index: int) -> pathlib.Path | None:
     """figdata/<condition>/ when `frame` is (or becomes) its condition's figure frame, else None."""
-    folder = out / FIGDATA / str(frame.get("condition", "unknown"))
+    folder = out / FIGDATA / condition_of(frame)
     meta = folder / "meta.json"
     if meta.exists():
         return folder if json.loads(meta.read_text())["index"] == index else None
@@ -167,23 +176,32 @@ def frame_stats(pred: np.ndarray, frame: dict, max_depth_m: float = metrics.DEFA
     return disp, depth, bench
 
 
-def _postfix(running: dict[str, dict], methods: list[Method]) -> dict:
-    """Running pooled numbers for the progress bar: depth RMSE (m) where there is LiDAR, else disparity MAE."""
-    out = {}
+def _postfix(running: dict[str, dict], methods: list[Method]) -> str:
+    """Running pooled numbers for the progress bar, with their unit and metric: `raft-rgb 6.70 m RMSE` (depth
+    RMSE where there is LiDAR), else `raft-rgb 0.85 px MAE` (disparity MAE)."""
+    out = []
     for m in methods[:5]:
         r = running.get(m.name)
         if not r:
             continue
         if r["depth"]:
-            out[m.name] = f"{metrics.finish_depth(metrics.pool_stats(r['depth']))['depth_rmse']:.2f}m"
+            out.append(f"{m.name} {metrics.finish_depth(metrics.pool_stats(r['depth']))['depth_rmse']:.2f} m RMSE")
         elif r["disparity"]:
-            out[m.name] = f"{metrics.finish_disparity(metrics.pool_stats(r['disparity']))['disp_mae']:.2f}px"
-    return out
+            out.append(f"{m.name} "
+                       f"{metrics.finish_disparity(metrics.pool_stats(r['disparity']))['disp_mae']:.2f} px MAE")
+    return ", ".join(out)
+
+
+def _frames_done(done: dict[int, set], methods: list[Method], n: int) -> int:
+    """Frames of `range(n)` whose records need no work: unreadable ones, or every method's result there."""
+    names = {m.name for m in methods}
+    return sum(1 for i in range(n) if "*" in done.get(i, ()) or names <= done.get(i, set()))
 
 
 def evaluate(dataset, runner: MethodRunner, methods: list[Method], out, *, identity: str, fresh: bool = False,
              progress: bool = True, on_frame: Callable[[dict, dict], None] | None = None,
-             max_depth_m: float = metrics.DEFAULT_MAX_DEPTH_M, settings: dict | None = None) -> list[dict]:
+             max_depth_m: float = metrics.DEFAULT_MAX_DEPTH_M, settings: dict | None = None,
+             say: Callable[[str], None] = print) -> list[dict]:
     """Evaluate `methods` on every frame of `dataset`, resuming from `out/frames.jsonl`; returns all records.
 
     Args:
@@ -196,6 +214,7 @@ def evaluate(dataset, runner: MethodRunner, methods: list[Method], out, *, ident
         when given, frames whose results are all there are still loaded.
       max_depth_m: the depth metrics' maximum depth in metres (`metrics` module doc).
       settings: more run-wide settings that change numbers (JSON-able), recorded and compared with `run.json`.
+      say: receives the one line saying how many frames a resumed run reuses.
     Raises ValueError (nothing computed) when `out` holds records of another run (module doc).
     """
     out = pathlib.Path(out)
@@ -216,8 +235,14 @@ def evaluate(dataset, runner: MethodRunner, methods: list[Method], out, *, ident
                 if r[key]:
                     slot[key].append(r[key])
     names = {m.name for m in methods}
-    bar = tqdm(total=len(dataset), desc="eval", unit="frame", disable=not progress, dynamic_ncols=True)
-    with open(out / FRAMES_FILE, "a") as f:
+    if records:
+        reused = _frames_done(done, methods, len(dataset))
+        say(f"resuming {out}: {reused} of {len(dataset)} frames already evaluated (their results in "
+            f"{FRAMES_FILE} are reused), {len(dataset) - reused} to go")
+    shapes: set = set()  # (method, frame size) run in this process: a new one compiles first
+    with open(out / FRAMES_FILE, "a") as f, tqdm(total=len(dataset), desc="eval", unit="frame",
+                                                  disable=not progress, dynamic_ncols=True) as bar:
+        # the bar is closed (its line ended) before any error or Ctrl-C message is printed
         for index in range(len(dataset)):
             have = done.get(index, set())
             todo = [m for m in methods if m.name not in have]
@@ -237,8 +262,14 @@ def evaluate(dataset, runner: MethodRunner, methods: list[Method], out, *, ident
                                 f"{frame['frame_id']}")
             fig = _figure_dir(out, frame, index)
             base = {"index": index, "frame_id": str(frame["frame_id"]),
-                    "condition": str(frame.get("condition", "unknown"))}
+                    "condition": condition_of(frame)}
             for method in todo:
+                shape = (method.name, np.shape(frame["rgb_left"])[:2])
+                if shape not in shapes:  # the first call of a network or jnp fusion at a size compiles it
+                    shapes.add(shape)
+                    compiles = bool(method.needs) or method.input not in (None, "rgb", "nir")
+                    bar.set_description_str(f"eval: {method.name}" + (
+                        f" (compiling for {shape[1][0]} x {shape[1][1]})" if compiles else ""), refresh=True)
                 start = time.perf_counter()
                 try:
                     pred, extra = runner.disparity(method, frame, cache)
@@ -262,7 +293,7 @@ def evaluate(dataset, runner: MethodRunner, methods: list[Method], out, *, ident
                         slot[key].append(value)
             if on_frame is not None:
                 on_frame(frame, cache)
-            bar.set_postfix(_postfix(running, [m for m in methods if m.name in names]), refresh=False)
+            bar.set_description_str("eval", refresh=False)
+            bar.set_postfix_str(_postfix(running, [m for m in methods if m.name in names]), refresh=False)
             bar.update(1)
-    bar.close()
     return read_records(out / FRAMES_FILE)
