@@ -11,7 +11,7 @@ import pytest
 
 import rgbnir_jax
 from rgbnir_jax.data import read_pfm, write_png
-from rgbnir_jax.predict.__main__ import main
+from rgbnir_jax.predict.__main__ import build_parser, main
 
 TINY = rgbnir_jax.RAFTStereoConfig(hidden_dims=(16, 16, 16), n_downsample=3, n_gru_layers=1, corr_levels=2,
                                    corr_radius=2, shared_backbone=True, valid_iters=2)
@@ -66,6 +66,8 @@ def test_files_globs_and_video_with_sgbm(tmp_path):
                  "--out", str(tmp_path / "v")]) == 0
     frames = sorted((tmp_path / "v").glob("*.npy"))
     assert [p.name for p in frames] == [f"left_{k:06d}.npy" for k in range(3)]
+    from rgbnir_jax.predict.inputs import count  # the progress bar's total: the video's 3 frames, not "3pair"
+    assert count(build_parser().parse_args(["--left", str(tmp_path / "left.avi"), "--right", "x"])) == 3
     assert np.load(frames[0]).shape == (48, 64)
 
 
@@ -92,6 +94,37 @@ def test_user_mistakes_give_one_line_and_exit_2(tmp_path, weights, args, message
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("rgbnir-stereo: error:") and message in err[0], err
+
+
+def test_another_models_weights_say_which_method_takes_them(tmp_path, capsys):
+    ff = tmp_path / "ff.npz"
+    rgbnir_jax.load_feature_fusion_model(None, rgbnir_jax.FeatureFusionConfig(
+        hidden_dims=(16, 16, 16), n_gru_layers=1, corr_levels=2, corr_radius=2)).save(ff)
+    left, right = _pair()
+    write_png(tmp_path / "l.png", left)
+    write_png(tmp_path / "r.png", right)
+    argv = ["--left", str(tmp_path / "l.png"), "--right", str(tmp_path / "r.png"), "--model", str(ff),
+            "--method", "raft", "--out", str(tmp_path / "o")]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"rgbnir-stereo: error: --model: {ff} holds the weights of the RGB-NIR feature-fusion model, "
+                   "which --method raft does not take: use --method feature-fusion --model (with "
+                   "--nir-left/--nir-right)"], err  # no key dump
+
+
+def test_a_shell_expanded_glob_says_to_quote_it(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    argv = ["--left", "left/000.png", "left/001.png", "left/002.png", "--right", "right/000.png", "--method", "sgbm"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["rgbnir-stereo: error: --left got 3 files (left/000.png, left/001.png, ...): the shell expanded "
+                   "an unquoted glob; quote the pattern so rgbnir-stereo expands it: --left 'left/*.png'"], err
+    assert main(["--left=a/1.png", "a/2.png", "--right", "b/1.png"]) == 2
+    assert "--left 'a/*.png'" in capsys.readouterr().err
+
+
+def test_the_default_out_is_documented():
+    assert "(default: out/predict)" in build_parser().format_help()
 
 
 def test_console_script_is_installed():

@@ -10,8 +10,10 @@ failed), `.pfm`, `_disp16.png` (uint16 = disparity x 256, 0 invalid: KITTI's con
 0; it says how many), `_colour.png`, and with a calibration (dataset folders) a `.ply` point cloud.  <name> is
 the input's path relative to the inputs' common folder (subfolders mirrored: `--left 'g/*/left.png'` writes
 `<out>/a/left.npy`, ...; a dataset frame `<sequence>/<frame>`); two inputs with one name are an error before
-any work.  One rgbnir-stereo writes into an --out at a time.  `--model` defaults to the demo weights in `checkpoints/demo/` (small models
-trained on the project's procedural data, not the paper's weights).
+any work.  `--out` defaults to `out/predict` (relative to the current folder).  One rgbnir-stereo writes into
+an --out at a time.  `--model` defaults to the demo weights in `checkpoints/demo/` (small models trained on the
+project's procedural data, not the paper's weights).  Quote a glob ('left/*.png'): a shell-expanded one is
+refused with that advice.
 """
 
 from __future__ import annotations
@@ -24,6 +26,8 @@ import sys
 import numpy as np
 from tqdm import tqdm
 
+from rgbnir_jax.checkpoint import CheckpointMismatchError, read_state_dict
+from rgbnir_jax.checkpoint.convert import describe_checkpoint
 from rgbnir_jax.cli import run_command
 from rgbnir_jax.cli.compile_cache import FLAG_HELP, setup_command_line
 from rgbnir_jax.cli.folder_lock import hold_folder
@@ -49,7 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fusion-model", help="image-fusion: HSVNet weights (default: demo weights)")
     p.add_argument("--iters", type=int, default=None, help="refinement iterations (default: the model's)")
     p.add_argument("--dtype", default="float32", choices=("float32", "bfloat16"))
-    p.add_argument("--out", default="out/predict", help="output folder")
+    p.add_argument("--out", default="out/predict", help="output folder (default: out/predict)")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
     p.add_argument("--no-compile-cache", action="store_true", help=FLAG_HELP)
     return p
@@ -66,24 +70,48 @@ def _weights(given: str | None, method: str, flag: str) -> str:
     return str(demo)
 
 
+# which --method (and flag) takes the weights `describe_checkpoint` recognised
+_WEIGHTS_FOR = {"feature-fusion model": "--method feature-fusion --model (with --nir-left/--nir-right)",
+                "image-fusion model": "--method image-fusion --fusion-model",
+                "RAFT-Stereo": "--method raft --model (or --method image-fusion --model)"}
+
+
+def _load(loader, path: str, flag: str, method: str, **options):
+    """`loader(path, **options)`; weights of another of the project's models say which flag takes them."""
+    try:
+        return loader(path, **options)
+    except CheckpointMismatchError as error:
+        try:
+            what = describe_checkpoint(read_state_dict(path))
+        except Exception:  # noqa: BLE001 -- the original error says it all
+            raise error from None
+        use = next((hint for name, hint in _WEIGHTS_FOR.items() if name in what), None)
+        if use is None:
+            raise
+        raise ValueError(f"{flag}: {path} holds the weights of {what.split(' (')[0]}, which --method {method} "
+                         f"does not take: use {use}") from error
+
+
 def make_predictor(args):
     """`fn(pair) -> (H, W) disparity` for the chosen method, its models loaded once."""
     if args.method == "sgbm":
         return lambda pair: sgbm_disparity(pair.rgb_left, pair.rgb_right,
                                            default_max_disparity(pair.rgb_left.shape[1]))[0]
     if args.method == "feature-fusion":
-        model = load_feature_fusion_model(_weights(args.model, "feature-fusion", "--model"), compute_dtype=args.dtype)
+        model = _load(load_feature_fusion_model, _weights(args.model, "feature-fusion", "--model"), "--model",
+                      args.method, compute_dtype=args.dtype)
 
         def feature_fusion(pair):
             if pair.nir_left is None:
                 raise ValueError(f"{pair.stem}: the feature-fusion method needs NIR images (--nir-left/--nir-right)")
             return model.disparity(pair.rgb_left, pair.rgb_right, pair.nir_left, pair.nir_right, args.iters)[0]
         return feature_fusion
-    stereo = load_stereo_model(_weights(args.model, "raft", "--model"), compute_dtype=args.dtype)
+    stereo = _load(load_stereo_model, _weights(args.model, "raft", "--model"), "--model", args.method,
+                   compute_dtype=args.dtype)
     if args.method == "raft":
         return lambda pair: stereo.disparity(pair.rgb_left, pair.rgb_right, args.iters)[0]
-    fusion = load_image_fusion_model(_weights(args.fusion_model, "image-fusion", "--fusion-model"),
-                                     compute_dtype=args.dtype, release_crop=False)
+    fusion = _load(load_image_fusion_model, _weights(args.fusion_model, "image-fusion", "--fusion-model"),
+                   "--fusion-model", args.method, compute_dtype=args.dtype, release_crop=False)
 
     def image_fusion(pair):
         if pair.nir_left is None:
@@ -159,7 +187,38 @@ def _memory_hint() -> str:
     return f"on {where}; downscale the inputs, lower --iters, or use --dtype bfloat16"
 
 
+IMAGE_FLAGS = ("--left", "--right", "--nir-left", "--nir-right")
+
+
+def unquoted_glob(argv: list[str]) -> str | None:
+    """The one-line error for an image flag followed by several files (a glob the shell expanded), or None."""
+    for i, arg in enumerate(argv):
+        flag, _, value = arg.partition("=")
+        if flag not in IMAGE_FLAGS:
+            continue
+        values = [value] if value else []
+        for token in argv[i + 1:]:
+            if token.startswith("-"):
+                break
+            values.append(token)
+        if len(values) > 1:
+            paths = [pathlib.Path(v) for v in values]
+            folders = {str(p.parent) for p in paths}
+            suffixes = {p.suffix for p in paths}
+            pattern = (f"{folders.pop()}/*{suffixes.pop() if len(suffixes) == 1 else ''}" if len(folders) == 1
+                       else "DIR/*.png")
+            return (f"{flag} got {len(values)} files ({values[0]}, {values[1]}{', ...' if len(values) > 2 else ''}):"
+                    f" the shell expanded an unquoted glob; quote the pattern so rgbnir-stereo expands it: "
+                    f"{flag} '{pattern}'")
+    return None
+
+
 def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    glob_error = unquoted_glob(argv)
+    if glob_error:
+        print(f"rgbnir-stereo: error: {glob_error}", file=sys.stderr)
+        return 2
     args = build_parser().parse_args(argv)
     _CURRENT.clear()
     setup_command_line(not args.no_compile_cache)  # before anything compiles (rgbnir_jax/cli/compile_cache.py)

@@ -153,4 +153,16 @@ def count(args) -> int | None:
             raise ValueError(f"--sequence: no such folder: {args.sequence}")
         return len(open_dataset(args.sequence))
     paths = expand(args.left, "--left")
-    return None if paths and paths[0].suffix.lower() in VIDEO_SUFFIXES else len(paths)
+    if paths and paths[0].suffix.lower() in VIDEO_SUFFIXES:
+        return video_length(paths[0])
+    return len(paths)
+
+
+def video_length(path: pathlib.Path) -> int | None:
+    """The frame count a video's container declares (for the progress bar), None when it declares none."""
+    capture = cv2.VideoCapture(str(path))
+    try:
+        frames = int(capture.get(cv2.CAP_PROP_FRAME_COUNT)) if capture.isOpened() else 0
+    finally:
+        capture.release()
+    return frames if frames > 0 else None
