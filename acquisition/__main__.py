@@ -125,12 +125,25 @@ class CaptureStopped(OSError):
     """A capture stopped on an error (full disk, device fault); the frames committed before are complete."""
 
 
+def check_out_folder(out: pathlib.Path) -> None:
+    """`--out` is a folder or can become one: ValueError (one line) when it or a folder above it is a file,
+    or it is a link to nothing."""
+    if out.is_symlink() and not out.exists():
+        raise ValueError(f"--out {out} is a symbolic link to nothing ({os.readlink(out)}): choose a folder to "
+                         "capture into")
+    for folder in (out, *out.parents):
+        if folder.exists():
+            if not folder.is_dir():
+                what = "is a file" if folder == out else f"is inside {folder}, which is a file"
+                raise ValueError(f"--out {out} {what}, not a folder: choose a folder to capture into")
+            return
+
+
 def capture(args) -> int:
     if args.frames is not None and args.frames < 0:
         raise ValueError(f"--frames must be >= 0, got {args.frames}")
     out = pathlib.Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {out} is a file, not a folder: choose a folder to capture into")
+    check_out_folder(out)
     holder = is_locked(out)
     if holder is not None:  # before opening any device; the writer's own lock is what holds
         raise FolderLockedError(f"{out} is in use by {holder}; wait for it to finish or choose another folder")
@@ -140,6 +153,10 @@ def capture(args) -> int:
     try:
         writer = SequenceWriter(out, calibration, frames_per_file=args.frames_per_file or None,
                                 frame_attrs=frame_attrs)
+    except (FileExistsError, NotADirectoryError) as error:  # made a file meanwhile: one line, not [Errno 17]
+        source.close()
+        raise ValueError(f"--out {out}: cannot make the folder ({error.strerror}: {error.filename}); choose a "
+                         "folder to capture into") from error
     except BaseException:
         source.close()
         raise

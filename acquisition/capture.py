@@ -33,7 +33,8 @@ class CaptureReport:
     offset_ns: int = 0
     delay_correction_ns: int = 0
     drift_ppm: float = 0.0
-    fps: float = 0.0
+    fps: float = 0.0  # synchronised groups per second as processed (wall clock), not the trigger rate
+    trigger_hz: float = 0.0  # the source's trigger rate when it declares one (0: unknown)
     elapsed_s: float = 0.0
     stopped: str = ""
 
@@ -43,9 +44,12 @@ class CaptureReport:
         return out
 
     def status_line(self, recording: bool) -> str:
-        """One line for a terminal: recording state, fps, stored, dropped groups, camera offset."""
+        """One line for a terminal: recording state, the rate groups are synchronised at (and the trigger rate
+        when known), stored, dropped groups, camera offset."""
         s = self.sync
-        return (f"[{'REC' if recording else 'idle'}] {self.fps:5.1f} fps | stored {self.stored} | dropped "
+        trigger = f" (trigger {self.trigger_hz:g} Hz)" if self.trigger_hz else ""
+        return (f"[{'REC' if recording else 'idle'}] synced {self.fps:5.1f} groups/s{trigger} | stored "
+                f"{self.stored} | dropped "
                 f"{s.dropped_groups} (incomplete {s.incomplete_groups}, >tol {s.out_of_tolerance_groups}, "
                 f"no lidar {s.lidar_unpaired}, overflow {s.overflow_frames}) | offset R-L "
                 f"{self.offset_ns / 1e6:+.3f} ms, drift {self.drift_ppm:+.1f} ppm, "
@@ -94,7 +98,7 @@ def run_capture(source: EventSource, synchroniser: FrameSynchroniser, writer: Se
                 on_status: Callable[[CaptureReport], None] | None = None, status_every_s: float = 0.5,
                 block_when_full: bool = True, max_queue: int = 16) -> CaptureReport:
     """Capture until the source ends, `stop` is set, a device fails or the disk fills up; returns the report."""
-    report = CaptureReport()
+    report = CaptureReport(trigger_hz=float(getattr(getattr(source, "settings", None), "fps", 0.0) or 0.0))
     worker = StorageWorker(writer, max_queue) if writer is not None else None
     stop = stop or threading.Event()
     started = last_status = time.monotonic()

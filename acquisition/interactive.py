@@ -1,7 +1,7 @@
 """Interactive capture: one key starts and stops recording, another quits, while a status line refreshes.
 
 Keys (no Enter needed on a terminal; piped input works too): `r` or space toggles recording, `q` quits.
-The status line (fps, stored, dropped, camera offset) is redrawn in place on stderr.
+The status line (groups synchronised per second and the trigger rate, stored, dropped, camera offset) is redrawn in place on stderr.
 """
 
 from __future__ import annotations

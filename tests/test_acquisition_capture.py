@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 import threading
@@ -138,7 +139,8 @@ def test_interactive_mode_records_only_between_key_presses(tmp_path):
                          on_status=on_status, status_every_s=0.1)
     assert report.stopped == "stopped"
     assert 0 < report.stored < report.synced and report.not_recorded > 0
-    assert any(line.startswith("[REC]") for line in lines) and "fps" in lines[-1] and "offset R-L" in lines[-1]
+    assert any(line.startswith("[REC]") for line in lines) and "offset R-L" in lines[-1]
+    assert re.search(r"\] synced +\d+\.\d groups/s \(trigger 50 Hz\) \|", lines[-1]), lines[-1]  # not "fps"
     assert len(verify_sequence(tmp_path).frames) == report.stored
 
 

@@ -242,3 +242,8 @@ def test_a_file_as_out_is_one_line_and_untouched(tmp_path, capsys):
         assert main([command, str(out)]) == 2
         assert "no such folder" in one_error_line(capsys)
     assert out.read_text() == "mine"
+    assert main(["capture", *TINY, "--frames", "2", "--out", str(out / "sub")]) == 2
+    assert f"--out {out / 'sub'} is inside {out}, which is a file, not a folder" in one_error_line(capsys)
+    (tmp_path / "link").symlink_to(tmp_path / "gone")
+    assert main(["capture", *TINY, "--frames", "2", "--out", str(tmp_path / "link")]) == 2
+    assert "is a symbolic link to nothing" in one_error_line(capsys)  # not [Errno 17] File exists
