@@ -71,6 +71,7 @@ def main(argv=None) -> int:
         if config is None or not workdir:
             raise ValueError("--config and --workdir are required (python train.py --config configs/NAME.py "
                              "--workdir DIR)")
+        resolve_checkpoint_paths(config, check=f["check"].value)
         if f["check"].value:
             validate(config, check_paths=False)
             print(f"config ok: task {config.task}")
@@ -86,6 +87,35 @@ def main(argv=None) -> int:
     return run_command("train.py", body, debug="--debug" in argv, interrupted=lambda: (
         f"the same command resumes from the last checkpoint in {f['workdir'].value}"),
         memory_hint=lambda: _memory_hint(f["config"].value))
+
+
+ROOT = pathlib.Path(__file__).resolve().parent  # the project: where the configs' relative checkpoint paths point
+
+
+def _checkpoint_keys(node, prefix: str = ""):
+    """(section, key, dotted path) of every non-empty string `*checkpoint` key of a config."""
+    for name, value in (node.items() if hasattr(node, "items") else ()):
+        if hasattr(value, "items"):
+            yield from _checkpoint_keys(value, f"{prefix}{name}.")
+        elif name.endswith("checkpoint") and isinstance(value, str) and value:
+            yield node, name, prefix + name
+
+
+def resolve_checkpoint_paths(config, *, check: bool = False) -> None:
+    """A relative checkpoint path that is not there from the current folder but is in the project (the demo
+    configs' `checkpoints/demo/...`) is made absolute, with a note; with `check`, one that is in neither
+    place is an error (ValueError naming the key), so `--check` catches what training would fail on."""
+    for section, key, path in _checkpoint_keys(config):
+        value = pathlib.Path(getattr(section, key))
+        if value.exists():
+            continue
+        if not value.is_absolute() and (ROOT / value).exists():
+            setattr(section, key, str(ROOT / value))
+            print(f"note: --config.{path}={value} is not in the current folder: using {ROOT / value}",
+                  file=sys.stderr)
+        elif check:
+            raise ValueError(f"--config.{path}: no such checkpoint: {value} (relative to {pathlib.Path.cwd()}); "
+                             "pass an existing file or folder")
 
 
 def _clean_flag_error(text: str) -> str:

@@ -344,3 +344,22 @@ def test_train_mistakes_are_one_line_and_exit_2(capsys):
         err = capsys.readouterr().err
         assert rc == 2 and "Traceback" not in err and names in err, err
         assert len(err.strip().splitlines()) == 1, err
+
+
+def test_a_demo_config_run_from_another_folder_finds_its_checkpoint(tmp_path, capsys, monkeypatch):
+    """The demo configs' `checkpoints/demo/...` is the project's; a missing checkpoint fails `--check`."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("train_command", REPO / "train.py")
+    train = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(train)
+    monkeypatch.chdir(tmp_path)
+    config = str(REPO / "configs" / "demo_feature_fusion.py")
+    assert train.main(["train.py", "--config", config, "--workdir", "w", "--check"]) == 0
+    err = capsys.readouterr().err
+    assert f"using {REPO / 'checkpoints' / 'demo' / 'raft_stereo.npz'}" in err, err
+    assert train.main(["train.py", "--config", config, "--workdir", "w", "--check",
+                       "--config.init_checkpoint=no/such.npz"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"train.py: error: --config.init_checkpoint: no such checkpoint: no/such.npz (relative to "
+                   f"{tmp_path}); pass an existing file or folder"], err
