@@ -2,10 +2,10 @@
 trains it (`train_model/ddp_raft_alter.py` of divisonofficer/Pixel_aligned_RGB_NIR_Stereo) where the paper is
 silent.  Start from a RAFT-Stereo checkpoint (required: the frozen parts must be pretrained).
 
-    python -m acquisition render --sceneflow data/sceneflow --out data/synthetic      # synthetic RGB-NIR frames
     python train.py --config configs/feature_fusion.py --workdir runs/feature_fusion \
-        --config.init_checkpoint=raftstereo-sceneflow.pth \
-        --config.data.train.root=data/synthetic --config.data.mixed[1].root=data/real
+        --config.init_checkpoint=raftstereo-sceneflow.pth --config.data.train.root=data/sceneflow \
+        --config.data.mixed[0].root=data/sceneflow --config.data.mixed[1].root=data/real
+    # the release's data: --config=configs/feature_fusion.py:release_mix,release_crop (see data below)
 
 Every choice and its source:
 - fusion bAFF, schedule (fusion, nir): the paper (Sec. 4.2; the release's `alter_option="Nir"`).
@@ -20,12 +20,25 @@ Every choice and its source:
   here, with float32 parameters and losses, where bfloat16 is faster: `compute_dtype = "auto"`).
 - gamma 0.9, weights 0.9^(n - i - 1) over the 14 updates (`loss.weighting = "paper"`): the paper's sequence loss
   (Sec. 4) and the release's `loss_function.py`, not RAFT-Stereo's adjusted gamma^(15 / (n - 1)).
-- crop (540, 720), the real frames whole: the release trains on uncropped frames (720 x 540; SceneFlow's
-  960 wide frames are cropped to 720 here, since batches need one shape).
+- crop (540, 720) at random (`data.crop_mode = "random"`), the real frames whole: the release trains on whole
+  frames (720 x 540; SceneFlow's 960 wide frames are cropped to 720 here, since batches need one shape).
+  Option `release_crop`: the release's own frame, `crop_mode = "centre"` with crop (544, 736)
+  (`dataloader/image_process.py` `img_pad_np`: SceneFlow centre-cropped to 736 columns, everything padded to
+  544 x 736).
 - augmentation: the release's disparity shift (random 8-16 px, `dataloader/image_process.py`) on the synthetic
   frames (frames without dense disparity, the real ones, pass through); no flips or colour jitter (neither the
   paper nor the release applies them).
-- data: synthetic first, then synthetic mixed with real frames: the paper (Sec. 5).  Real frames are
+- synthetic frames: SceneFlow rendered to RGB-NIR on the fly, a fresh render (lighting, exposure, noise) per
+  epoch (`data.render = "per_epoch"`, key (seed, epoch, frame)): the paper applies its augmentations
+  dynamically.  The release's pre-rendered set instead: `data.render = "fixed"`, `data.renders_per_frame = 10`
+  (its `SceneFlowConfig(augment_cnt=10)`), or a folder written by `python -m acquisition render
+  --renders-per-frame 10` as the roots (each stored render one item).
+- data: synthetic first, then synthetic mixed with real frames 1:1 by weight (`data.mix = "weights"`): the
+  paper (Sec. 5) gives the schedule, not the proportions; 1:1 is ours.  Option `release_mix`: the release's
+  mixture, one shuffled list of the real frames, the first half of Driving and the first tenth of
+  FlyingThings3D (`data.mix = "concat"`, `fraction` 0.5 and 0.1; `ddp_raft_alter.py` `init_dataloader`; its
+  synthetic-only branch, all of Driving and a fifth of FlyingThings3D, is not a first phase here:
+  `data.train` is one source).  Real frames are
   supervised by the dense BPNet pseudo ground truth with its occlusion mask where they have it (the paper; the
   release's `MyH5DataSet(bpnet_gt=True)`), else by their LiDAR points with the paper's box loss, r = 5,
   weight 0.02 (the release's `depth_loss * 0.02`); the photometric warping loss as an auxiliary (paper),
@@ -35,7 +48,8 @@ Every choice and its source:
 from rgbnir_jax.training.config import base_config, folder_source
 
 
-def get_config():
+def get_config(options: str = ""):
+    """`options`: comma-separated `release_mix`, `release_crop` (see the module docstring)."""
     c = base_config("feature_fusion")
     c.model.hidden_dims = (128, 128, 128)
     c.model.n_downsample = 2
@@ -57,10 +71,23 @@ def get_config():
     c.optim.weight_decay = 1e-4
     c.loss.lidar_weight = 0.02
     c.loss.photometric_weight = 0.1
-    c.data.train = folder_source("data/synthetic")
-    c.data.mixed = [folder_source("data/synthetic", weight=1.0),
-                    folder_source("data/real", supervision="pseudo", weight=1.0)]
-    c.data.first_epochs = 1
+    c.data.train = folder_source("data/sceneflow")  # rendered on the fly (data.render)
+    c.data.mixed = [folder_source("data/sceneflow", weight=1.0),
+                    folder_source("data/real", supervision="pseudo", weight=1.0)]  # 1:1, ours
+    c.data.first_epochs = 1  # the paper's synthetic-first schedule (Sec. 5); one epoch, ours
+    c.data.render = "per_epoch"  # the paper's dynamic augmentation; the release: "fixed", renders_per_frame 10
+    c.data.mix = "weights"
     c.data.crop = (540, 720)
+    c.data.crop_mode = "random"
     c.data.disparity_shift = True  # the release's inputs_disparity_shift on its synthetic frames
+    unknown = set(filter(None, options.split(","))) - {"release_mix", "release_crop"}
+    if unknown:
+        raise ValueError(f"configs/feature_fusion.py options must be release_mix, release_crop; got {sorted(unknown)}")
+    if "release_mix" in options:  # train_model/ddp_raft_alter.py: real + Driving[: n // 2] + FlyingThings[: n // 10]
+        c.data.mix = "concat"
+        c.data.mixed = [folder_source("data/real", supervision="pseudo"),
+                        folder_source("data/sceneflow/driving", fraction=0.5),
+                        folder_source("data/sceneflow/flyingthings3d", fraction=0.1)]
+    if "release_crop" in options:  # dataloader/image_process.py img_pad_np: 540 x 720 rounded up to 32
+        c.data.crop, c.data.crop_mode = (544, 736), "centre"
     return c

@@ -18,7 +18,10 @@ Every choice and its source:
 - Adam (AdamW without weight decay), batch 16, mixed precision, about 20 epochs: the paper.  Learning rate
   1e-6: the release (`args.lr = 0.000001`).  22 RAFT-Stereo iterations: RAFT-Stereo's recipe.
 - data: SceneFlow rendered to RGB-NIR on the fly (`data.train.root` a SceneFlow folder), which carries the
-  clean RGB; crop (320, 704) (ours: HSVNet is fully convolutional, the release crops nothing).
+  clean RGB (a source without it is an error: `pipeline.to_training_example`), a fresh render per epoch
+  (`data.render = "per_epoch"`: the paper augments dynamically; the release trains on 10 pre-rendered
+  renders per frame, `data.render = "fixed"`, `renders_per_frame = 10`); crop (320, 704) (ours: HSVNet is fully
+  convolutional, the release crops nothing).
 """
 
 from rgbnir_jax.training.config import base_config, folder_source
@@ -41,7 +44,8 @@ def get_config():
     c.checkpoint_every = 5_000
     c.optim.learning_rate = 1e-6
     c.optim.weight_decay = 0.0
-    c.data.train = folder_source("data/sceneflow")
+    c.data.train = folder_source("data/sceneflow")  # rendered on the fly; carries the clean RGB target
+    c.data.render = "per_epoch"  # the paper's dynamic augmentation; the release: "fixed", renders_per_frame 10
     c.data.crop = (320, 704)
     c.data.augment = False  # the rendering is the augmentation; the target is the clean RGB
     return c

@@ -4,6 +4,9 @@ one-cycle linear schedule with 1 % warm-up, clip 1.0, frozen batch norm, 22 iter
     python train.py --config configs/raft_stereo.py --workdir runs/raft_stereo \
         --config.init_checkpoint=raftstereo-sceneflow.pth --config.data.train.root=data/sceneflow
     # NIR stereo instead of RGB:  --config.raft_stereo.modality=nir ; mixed precision:  --config.compute_dtype=bfloat16
+
+Data: a SceneFlow folder rendered to RGB-NIR on the fly, a fresh render per epoch (`data.render = "per_epoch"`,
+the base config's: the paper's dynamic augmentation), random crops (320, 704) (ours).
 """
 
 from rgbnir_jax.training.config import base_config, folder_source

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from acquisition.synthetic import procedural_scene
-from rgbnir_jax.data.pipeline import (DisparityShift, RandomCrop, Relight, VerticalCropResize, crop_resize,
+from rgbnir_jax.data.pipeline import (CentreCropPad, DisparityShift, RandomCrop, VerticalCropResize, crop_resize,
                                       make_pipeline, shift_disparity, to_training_example)
 
 
@@ -63,14 +63,26 @@ def test_crop_pads_small_frames_with_nan():
     assert out["valid"].sum() == 20
 
 
-def test_relight_transform_changes_images_keeps_disparity():
-    ds = make_pipeline(TinySource(), batch_size=1, crop=(32, 48), seed=0, augment=False,
-                       relight=Relight(("night",)), shuffle=False)
-    b = next(iter(ds))
-    src = TinySource()[0]
-    assert b["condition"][0] == "night"
-    assert b["nir_left"].mean() != src["nir_left"].mean()
-    assert np.isfinite(b["disparity"]).all()
+def test_centre_crop_pad_is_the_release_frame():
+    # 6 x 10 frame to 8 x 6: the rows are padded at the bottom (2 rows, NaN disparity), the columns keep the
+    # centre window from (10 - 6) // 2 = 2, as the release's img_pad_np does (SceneFlow 960 -> 736: from 112)
+    cols = np.broadcast_to(np.arange(10, dtype=np.uint8)[None, :, None], (6, 10, 3))
+    ex = {k: cols[..., :1 if "nir" in k else 3].copy() for k in ("rgb_left", "rgb_right", "nir_left", "nir_right")}
+    ex["disparity"] = np.broadcast_to(np.arange(10, dtype=np.float32), (6, 10)).copy()
+    ex["valid"] = np.ones((6, 10), bool)
+    out = CentreCropPad(8, 6)(ex)
+    assert out["rgb_left"].shape == (8, 6, 3) and out["disparity"].shape == (8, 6)
+    np.testing.assert_array_equal(out["rgb_left"][0, :, 0], [2, 3, 4, 5, 6, 7])
+    np.testing.assert_array_equal(out["disparity"][5], [2, 3, 4, 5, 6, 7])
+    assert np.isnan(out["disparity"][6:]).all() and not out["valid"][6:].any() and out["valid"][:6].all()
+    assert (out["nir_right"][6:] == 0).all()
+    batch = next(iter(make_pipeline(TinySource(), batch_size=1, crop=(44, 48), crop_mode="centre", shuffle=False,
+                                    augment=False)))
+    # TinySource frames are 40 x 56: 4 rows of padding, columns 4 .. 51
+    np.testing.assert_array_equal(batch["rgb_left"][0, :40], TinySource()[0]["rgb_left"][:, 4:52])
+    assert np.isnan(batch["disparity"][0, 40:]).all()
+    with pytest.raises(ValueError, match="crop_mode"):
+        make_pipeline(TinySource(), batch_size=1, crop=(32, 48), crop_mode="middle")
 
 
 def plane_pair(h: int, w: int, d: int, margin: int, seed: int = 0) -> dict:
@@ -226,9 +238,24 @@ def test_the_image_fusion_target_is_the_clean_rgb_the_frame_was_rendered_from():
     from rgbnir_jax.training.data import ProceduralSource
 
     batch = next(iter(make_pipeline(ProceduralSource(2, 32, 48, seed=1, render=True), batch_size=2,
-                                    crop=(32, 48), seed=0, augment=False)))
+                                    crop=(32, 48), seed=0, augment=False, clean_target=True)))
     for side in ("left", "right"):
         rendered, clean = batch[f"rgb_{side}"].astype(int), batch[f"rgb_{side}_clean"].astype(int)
         assert rendered.shape == clean.shape and np.abs(rendered - clean).mean() > 5  # relit, noisy: not the target
     scene = procedural_scene(1 * 100003 + 0, 32, 48)  # item 0 of seed 1, as ProceduralSource draws it
     assert any(np.array_equal(c, scene["rgb_left"]) for c in batch["rgb_left_clean"])
+
+
+def test_a_missing_clean_target_is_an_error_where_it_is_needed_and_dropped_elsewhere():
+    item = TinySource()[0]  # no rgb_left_clean / rgb_right_clean (like a captured frame)
+    with pytest.raises(ValueError, match=r"^my-source: frame '0' has no 'rgb_left_clean'") as err:
+        to_training_example(item, clean_target=True, source="my-source")
+    assert "\n" not in str(err.value)  # one line
+    ex = to_training_example(item)  # tasks without the clean target: no fall-back to the rendered RGB either
+    assert "rgb_left_clean" not in ex and "rgb_right_clean" not in ex
+    with pytest.raises(ValueError, match="TinySource: frame .* has no 'rgb_left_clean'"):
+        next(iter(make_pipeline(TinySource(), batch_size=1, crop=(32, 48), clean_target=True)))
+    batch = next(iter(make_pipeline(TinySource(), batch_size=2, crop=(32, 48))))
+    assert "rgb_left_clean" not in batch and not batch["real"].any()
+    # captured frames (the released reader's source "real") are marked for the photometric auxiliary
+    assert to_training_example({**item, "source": "real"})["real"] is True

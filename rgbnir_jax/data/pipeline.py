@@ -1,16 +1,16 @@
-"""grain pipelines: a source per reader, crops and augmentation consistent across RGB, NIR and disparity,
-on-the-fly relighting with the renderer, the release's disparity shift and vertical crop-resize (Driving)
-for synthetic data, static-shape batches, deterministic for a seed, checkpointable iterators and optional
-worker processes.
+"""grain pipelines: a source per reader, read with the pass over the data it belongs to (so synthetic sources
+draw a fresh render per epoch, `renders.RenderPolicy`), crops and augmentation consistent across RGB, NIR and
+disparity, the release's disparity shift and vertical crop-resize (Driving) for synthetic data, static-shape
+batches, deterministic for a seed, checkpointable iterators and optional worker processes.
 
 `make_pipeline(dataset, ...)` returns a `grain.IterDataset`; `iter(ds)` gives an iterator with
 `get_state()` / `set_state(state)` for checkpointing.  Each batch is a dict of stacked numpy arrays:
-`rgb_left`, `rgb_right` (B, h, w, 3) uint8, `nir_left`, `nir_right` (B, h, w, 1) uint8, the clean RGB
-`rgb_left_clean`, `rgb_right_clean` (B, h, w, 3) uint8 a synthetic frame was rendered from (the RGB itself
-for captured frames), `disparity`
-(B, h, w) float32 (NaN unknown), `valid` (B, h, w) bool, `fx`, `baseline_m` (B,), the supervision `lidar`
-(B,) bool (sparse LiDAR ground truth) and `dense_gt` (B,) str ("exact", "pseudo" or "none"), and
-`condition`, `frame_id` (B,) str.
+`rgb_left`, `rgb_right` (B, h, w, 3) uint8, `nir_left`, `nir_right` (B, h, w, 1) uint8, with
+`clean_target=True` the clean RGB `rgb_left_clean`, `rgb_right_clean` (B, h, w, 3) uint8 a synthetic frame was
+rendered from (required: an item without it is an error), `disparity` (B, h, w) float32 (NaN unknown),
+`valid` (B, h, w) bool, `fx`, `baseline_m` (B,), the supervision `lidar` (B,) bool (sparse LiDAR ground
+truth), `real` (B,) bool (a captured frame: the item's `source` is "real") and `dense_gt` (B,) str ("exact",
+"pseudo" or "none"), and `condition`, `frame_id` (B,) str.
 
 In a multi-process run every process reads only its own rows of each global batch: the global batch of step
 s is the examples s*B .. s*B + B - 1 of one shuffled, augmented stream, and process p of P takes the block
@@ -19,15 +19,21 @@ p*B/P .. (p+1)*B/P - 1 of it, reading nothing else.
 
 from __future__ import annotations
 
+import pathlib
+
 import grain
 import jax
 import numpy as np
 
-from acquisition.synthetic import render_stereo, right_disparity_from_left
-from rgbnir_jax.contract import CLEAN_KEYS, CONDITIONS, IMAGE_KEYS, UNKNOWN_CONDITION
+from acquisition.synthetic import right_disparity_from_left
+from rgbnir_jax.contract import CLEAN_KEYS, IMAGE_KEYS, UNKNOWN_CONDITION
 
-__all__ = ["make_pipeline", "RandomCrop", "Photometric", "VerticalFlip", "Relight", "DisparityShift",
-           "VerticalCropResize", "shift_disparity", "crop_resize", "to_training_example"]
+from .renders import read
+
+__all__ = ["make_pipeline", "RandomCrop", "CentreCropPad", "CROP_MODES", "Photometric", "VerticalFlip",
+           "DisparityShift", "VerticalCropResize", "shift_disparity", "crop_resize", "to_training_example"]
+
+CROP_MODES = ("random", "centre")
 
 STRING_FIELDS = ("condition", "frame_id", "dense_gt")
 
@@ -37,15 +43,49 @@ def _images(ex: dict) -> tuple[str, ...]:
     return tuple(k for k in IMAGE_KEYS + CLEAN_KEYS if k in ex)
 
 
-def to_training_example(item: dict) -> dict:
-    """Keep the fields a batch needs (fixed dtypes), dropping per-frame extras of varying size."""
+def to_training_example(item: dict, *, clean_target: bool = False, source: str = "dataset") -> dict:
+    """Keep the fields a batch needs (fixed dtypes), dropping per-frame extras of varying size.
+
+    `clean_target`: keep `rgb_left_clean`, `rgb_right_clean` (the un-augmented RGB a synthetic frame was
+    rendered from: the image-fusion target, paper Sec. 4.1); an item without them is a ValueError naming
+    `source`, the frame and the key, never a silent fall-back to the rendered RGB.  Without it they are dropped
+    (no other task reads them, and sources with and without them then batch together).
+    """
     disp = np.asarray(item["disparity"], np.float32)
-    clean = {k: np.asarray(item.get(k, item[k.replace("_clean", "")]), np.uint8) for k in CLEAN_KEYS}
+    clean = {}
+    for k in CLEAN_KEYS if clean_target else ():
+        if k not in item:
+            raise ValueError(f"{source}: frame {str(item.get('frame_id', '?'))!r} has no {k!r}, the clean RGB "
+                             "the image-fusion target needs (paper Sec. 4.1); train it on frames rendered on the "
+                             "fly (SceneFlow folders, procedural scenes)")
+        clean[k] = np.asarray(item[k], np.uint8)
     return {**{k: np.asarray(item[k], np.uint8) for k in IMAGE_KEYS}, **clean, "disparity": disp,
             "valid": np.isfinite(disp), "condition": str(item.get("condition", UNKNOWN_CONDITION)),
             "frame_id": str(item.get("frame_id", "")), "dense_gt": str(item.get("dense_gt", "exact")),
-            "lidar": bool(item.get("lidar", False)), "fx": np.float32(item["calibration"]["fx"]),
+            "lidar": bool(item.get("lidar", False)), "real": item.get("source") == "real",
+            "fx": np.float32(item["calibration"]["fx"]),
             "baseline_m": np.float32(item["calibration"]["baseline_m"])}
+
+
+def _pad_to(ex: dict, height: int, width: int) -> dict:
+    """Pad every image and map at the bottom and right to at least (height, width): zeros, NaN disparity."""
+    h, w = ex["disparity"].shape
+    ph, pw = max(0, height - h), max(0, width - w)
+    if not (ph or pw):
+        return ex
+    ex = dict(ex)
+    for k in _images(ex):
+        ex[k] = np.pad(ex[k], ((0, ph), (0, pw), (0, 0)))
+    ex["disparity"] = np.pad(ex["disparity"], ((0, ph), (0, pw)), constant_values=np.nan)
+    ex["valid"] = np.pad(ex["valid"], ((0, ph), (0, pw)))
+    return ex
+
+
+def _window(ex: dict, y: int, x: int, height: int, width: int) -> dict:
+    out = dict(ex)
+    for k in _images(ex) + ("disparity", "valid"):
+        out[k] = np.ascontiguousarray(ex[k][y:y + height, x:x + width])
+    return out
 
 
 class RandomCrop:
@@ -57,21 +97,28 @@ class RandomCrop:
         self.height, self.width = int(height), int(width)
 
     def __call__(self, ex: dict, rng: np.random.Generator) -> dict:
+        ex = _pad_to(ex, self.height, self.width)
         h, w = ex["disparity"].shape
-        ph, pw = max(0, self.height - h), max(0, self.width - w)
-        if ph or pw:
-            ex = dict(ex)
-            for k in _images(ex):
-                ex[k] = np.pad(ex[k], ((0, ph), (0, pw), (0, 0)))
-            ex["disparity"] = np.pad(ex["disparity"], ((0, ph), (0, pw)), constant_values=np.nan)
-            ex["valid"] = np.pad(ex["valid"], ((0, ph), (0, pw)))
-            h, w = h + ph, w + pw
         y = int(rng.integers(0, h - self.height + 1))
         x = int(rng.integers(0, w - self.width + 1))
-        out = dict(ex)
-        for k in _images(ex) + ("disparity", "valid"):
-            out[k] = np.ascontiguousarray(ex[k][y:y + self.height, x:x + self.width])
-        return out
+        return _window(ex, y, x, self.height, self.width)
+
+
+class CentreCropPad:
+    """The release's fixed frame (`dataloader/image_process.py` `img_pad_np`, target 540 x 720 rounded up to
+    multiples of 32, i.e. 544 x 736): a frame larger than (height, width) keeps its centre window (rows and
+    columns from `(n - size) // 2`; SceneFlow's 960 columns keep 112 .. 847), a smaller one is padded at the
+    bottom and right (zeros; disparity NaN where the release writes 1e6, beyond its 700 px cut: unknown in both)."""
+
+    def __init__(self, height: int = 544, width: int = 736):
+        if height <= 0 or width <= 0:
+            raise ValueError(f"crop size must be positive, got {height}x{width}")
+        self.height, self.width = int(height), int(width)
+
+    def __call__(self, ex: dict) -> dict:
+        ex = _pad_to(ex, self.height, self.width)
+        h, w = ex["disparity"].shape
+        return _window(ex, (h - self.height) // 2, (w - self.width) // 2, self.height, self.width)
 
 
 class VerticalFlip:
@@ -105,34 +152,6 @@ class Photometric:
                 x = np.clip((x ** g - 0.5) * c + 0.5, 0, 1) * b
                 out[f"{mod}_{side}"] = np.clip(np.round(x * 255), 0, 255).astype(np.uint8)
         return out
-
-
-class Relight:
-    """Re-render RGB and NIR from the item's RGB (as albedo) and dense disparity with the renderer.
-
-    Needs a dense `disparity` (synthetic data); frames with unknown disparity pass through unchanged.
-    `presets` are drawn uniformly; the right-view disparity is derived from the left (z-buffer warp).
-    Items carry no material index, so the RGB itself is the albedo; `exposure` ("auto" or "fixed") goes
-    to the renderer.
-    """
-
-    def __init__(self, presets=CONDITIONS, exposure: str = "auto"):
-        self.presets, self.exposure = tuple(presets), exposure
-
-    def __call__(self, ex: dict, rng: np.random.Generator) -> dict:
-        disp = ex["disparity"]
-        if not np.all(np.isfinite(disp)):
-            return ex
-        h, w = disp.shape
-        fx = float(ex["fx"])
-        K = np.array([[fx, 0, (w - 1) / 2], [0, fx, (h - 1) / 2], [0, 0, 1]])
-        preset = self.presets[int(rng.integers(len(self.presets)))]
-        scene = {"rgb_left": ex["rgb_left"], "rgb_right": ex["rgb_right"], "disparity_left": disp, "K": K,
-                 "baseline": float(ex["baseline_m"])}
-        out = render_stereo(jax.random.key(int(rng.integers(2**31))), scene, preset, albedo="image",
-                            exposure=self.exposure)
-        clean = {k: ex[k.replace("_clean", "")] for k in CLEAN_KEYS}  # the RGB it was rendered from
-        return {**ex, **{k: out[k] for k in IMAGE_KEYS}, **clean, "condition": preset}
 
 
 def _sample_rows(image: np.ndarray, x: np.ndarray):
@@ -289,19 +308,44 @@ def _collate(examples):
     return out
 
 
+class _Read:
+    """grain's `map_with_index` step: element `position` of the repeated stream is item `index` of `source`
+    read in pass `position // len(source)` (`renders.read`), made a training example."""
+
+    def __init__(self, source, clean_target: bool):
+        self.source, self.length, self.clean_target = source, len(source), bool(clean_target)
+        self.name = _source_name(source)
+
+    def __call__(self, position: int, index: int) -> dict:
+        item = read(self.source, index, int(position) // self.length)
+        return to_training_example(item, clean_target=self.clean_target, source=self.name)
+
+
+def _source_name(source) -> str:
+    root = getattr(source, "root", None)
+    name = getattr(source, "name", None)
+    return str(name or (pathlib.Path(root) if root is not None else type(source).__name__))
+
+
 def make_pipeline(dataset, *, batch_size: int, crop: tuple[int, int], seed: int = 0, shuffle: bool = True,
-                  num_epochs: int | None = 1, augment: bool = True, relight: Relight | None = None,
+                  num_epochs: int | None = 1, augment: bool = True, crop_mode: str = "random",
+                  clean_target: bool = False,
                   disparity_shift: DisparityShift | bool | None = None,
                   vertical_crop_resize: VerticalCropResize | bool | None = None,
                   worker_count: int = 0, read_threads: int = 2, prefetch_batches: int = 2,
                   process_index: int | None = None, process_count: int | None = None) -> grain.IterDataset:
     """A grain pipeline over any reader (`len` + `[i]` items of `open_dataset`'s contract).
 
-    Order: source -> shuffle (seed) -> repeat -> to_training_example -> [relight] -> [disparity_shift]
-    -> [vertical_crop_resize] -> crop -> [augment] -> this process's rows -> batch (drop_remainder, so every
-    batch has the static shape (batch_size / process_count, *crop)) -> [workers].  Every random step takes its own generator from `seed`
-    and the element index, so the same seed gives the same batches whatever the worker and process counts.
+    Order: indices -> shuffle (seed, a new order each epoch) -> repeat -> read item i in its pass e
+    (`source.at_epoch(i, e)` where the source has it: a fresh render per epoch, see `renders`) ->
+    to_training_example -> [disparity_shift] -> [vertical_crop_resize] -> crop -> [augment] -> this process's
+    rows -> batch (drop_remainder, so every batch has the static shape (batch_size / process_count, *crop)) ->
+    [workers].  Every random step takes its own generator from `seed` and the element index, so the same seed
+    gives the same batches whatever the worker and process counts, and a restored iterator state resumes them.
     `batch_size` is the global batch; `process_index` and `process_count` default to jax's.
+    `crop_mode`: "random" (a random `crop` window) or "centre" (`CentreCropPad`: the release's centre crop and
+    bottom-right padding, with crop (544, 736)).  `clean_target`: the batches carry the clean RGB and an item
+    without it is an error (`to_training_example`).
     `disparity_shift` and `vertical_crop_resize` (the release's two geometric augmentations of synthetic
     data; True for the defaults) act on the whole frame before the crop, as in the release's dataloader.
     `read_threads` threads prepare up to `prefetch_batches` batches ahead (in each of the `worker_count`
@@ -313,25 +357,30 @@ def make_pipeline(dataset, *, batch_size: int, crop: tuple[int, int], seed: int 
                          f"{prefetch_batches}")
     if batch_size <= 0:
         raise ValueError(f"batch_size must be positive, got {batch_size}")
+    if crop_mode not in CROP_MODES:
+        raise ValueError(f"crop_mode must be one of {CROP_MODES}, got {crop_mode!r}")
+    if len(dataset) < 1:
+        raise ValueError(f"dataset {_source_name(dataset)} is empty")
     index = jax.process_index() if process_index is None else int(process_index)
     count = jax.process_count() if process_count is None else int(process_count)
     if batch_size % count or not 0 <= index < count:
         raise ValueError(f"batch_size {batch_size} must split evenly over {count} processes (this is {index})")
     rows = batch_size // count
-    ds = grain.MapDataset.source(dataset)
+    ds = grain.MapDataset.range(len(dataset))
     if shuffle:
         ds = ds.shuffle(seed=seed)
     if num_epochs != 1:
         ds = ds.repeat(num_epochs)
-    ds = ds.map(to_training_example)
-    if relight is not None:
-        ds = ds.random_map(relight, seed=seed + 1)
+    ds = ds.map_with_index(_Read(dataset, clean_target))
     if disparity_shift:
         ds = ds.random_map(DisparityShift() if disparity_shift is True else disparity_shift, seed=seed + 5)
     if vertical_crop_resize:
         ds = ds.random_map(VerticalCropResize() if vertical_crop_resize is True else vertical_crop_resize,
                            seed=seed + 6)
-    ds = ds.random_map(RandomCrop(*crop), seed=seed + 2)
+    if crop_mode == "centre":
+        ds = ds.map(CentreCropPad(*crop))
+    else:
+        ds = ds.random_map(RandomCrop(*crop), seed=seed + 2)
     if augment:
         ds = ds.random_map(VerticalFlip(), seed=seed + 3).random_map(Photometric(), seed=seed + 4)
     # blocks of `rows` consecutive examples; global batch s is blocks s*count .. s*count + count - 1

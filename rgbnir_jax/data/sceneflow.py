@@ -20,6 +20,7 @@ from rgbnir_jax.contract import CONDITIONS, condition_or_unknown
 from .errors import DataError, ErrorPolicy
 from .images import read_png
 from .pfm import read_pfm
+from .renders import RenderPolicy, render_key
 
 __all__ = ["read_camera_data", "find_sceneflow_scenes", "sceneflow_frames", "load_sceneflow_frame",
            "SceneFlowDataset", "sceneflow_intrinsics"]
@@ -133,21 +134,28 @@ def load_sceneflow_frame(scene, frame: str, *, focal_px: float | None = None) ->
 class SceneFlowDataset:
     """SceneFlow frames rendered to RGB-NIR stereo with `acquisition.synthetic.render_stereo`.
 
-    Each frame is rendered `renders_per_frame` times (item i is render `i % N` of frame `i // N`, frame id
-    `<scene>/<frame>_<k>` when N > 1) with key `fold_in(fold_in(key(seed), frame index), k)`, so items are
-    deterministic.  `lighting` is a preset name, or "random" to draw one of day/night/indoor/dark-indoor per
-    item; `exposure` ("fixed", the paper's, or "auto") and `albedo` ("material" or "image") go to the
-    renderer.  Items follow `open_dataset`'s contract; `disparity` is the left SceneFlow disparity.
+    Each frame is listed `renders_per_frame` times (item i is variant `i % N` of frame `i // N`, frame id
+    `<scene>/<frame>_<k>` when N > 1).  `ds[i]` is render k of its frame; `at_epoch(i, epoch)` is the render
+    `render.render_index(epoch, k, N)` (`RenderPolicy`: a fresh one every epoch, or one of a fixed set), drawn
+    with the key `renders.render_key(seed, frame index, render)`, so items are deterministic in (seed, epoch,
+    frame) and `ds[i]` keeps the key of `python -m acquisition render`.  `lighting` is a preset name, or
+    "random" to draw one of day/night/indoor/dark-indoor per render; `exposure` ("fixed", the paper's, or
+    "auto") and `albedo` ("material" or "image") go to the renderer.  Items follow `open_dataset`'s contract;
+    `disparity` is the left SceneFlow disparity, `rgb_left_clean` / `rgb_right_clean` the SceneFlow images the
+    render started from (the image-fusion target), `render_index` the render drawn.
     """
 
     def __init__(self, root, *, lighting: str = "random", seed: int = 0, focal_px: float | None = None,
                  renders_per_frame: int = 1, exposure: str = "fixed", albedo: str = "material",
-                 on_error: str = "raise"):
+                 render: RenderPolicy | None = None, on_error: str = "raise"):
         if int(renders_per_frame) != renders_per_frame or renders_per_frame < 1:
             raise ValueError(f"renders_per_frame must be a positive integer, got {renders_per_frame!r}")
+        if render is not None and not isinstance(render, RenderPolicy):
+            raise ValueError(f"render must be a RenderPolicy, got {type(render).__name__}")
         self.root = pathlib.Path(root)
         self.lighting, self.seed, self.focal_px = lighting, int(seed), focal_px
         self.renders_per_frame, self.exposure, self.albedo = int(renders_per_frame), exposure, albedo
+        self.render = render or RenderPolicy()
         self.policy = ErrorPolicy(on_error)
         self.frames = [(scene, f) for scene in find_sceneflow_scenes(self.root) for f in sceneflow_frames(scene)]
         if not self.frames:
@@ -157,12 +165,17 @@ class SceneFlowDataset:
         return len(self.frames) * self.renders_per_frame
 
     def __getitem__(self, index: int) -> dict:
+        return self.at_epoch(index, 0)
+
+    def at_epoch(self, index: int, epoch: int) -> dict:
+        """Item `index` as pass `epoch` over the data reads it (see the class docstring)."""
         if not -len(self) <= index < len(self):
             raise IndexError(index)
         frame_index, k = divmod(index % len(self), self.renders_per_frame)
         scene_dir, frame = self.frames[frame_index]
         scene = load_sceneflow_frame(scene_dir, frame, focal_px=self.focal_px)
-        key = jax.random.fold_in(jax.random.fold_in(jax.random.key(self.seed), frame_index), k)
+        r = self.render.render_index(epoch, k, self.renders_per_frame)
+        key = render_key(self.seed, frame_index, r)
         preset = self.lighting
         if preset == "random":
             preset = CONDITIONS[int(jax.random.randint(jax.random.fold_in(key, 1), (), 0, len(CONDITIONS)))]
@@ -173,7 +186,7 @@ class SceneFlowDataset:
             "rgb_left": out["rgb_left"], "rgb_right": out["rgb_right"], "nir_left": out["nir_left"],
             "rgb_left_clean": scene["rgb_left"], "rgb_right_clean": scene["rgb_right"],
             "nir_right": out["nir_right"], "frame_id": frame_id, "disparity": scene["disparity_left"],
-            "condition": condition_or_unknown(preset), "dense_gt": "exact", "lidar": False,
+            "condition": condition_or_unknown(preset), "dense_gt": "exact", "lidar": False, "render_index": r,
             "calibration": {"fx": float(K[0, 0]), "baseline_m": float(scene["baseline"]), "K_left": K,
                             "K_right": K},
             "exposure": {k: out[k] for k in ("exposure_rgb", "exposure_nir", "gain_rgb", "gain_nir")},

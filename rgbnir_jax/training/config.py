@@ -17,7 +17,10 @@ import warnings
 import ml_collections
 
 from rgbnir_jax.contract import COMPUTE_DTYPES
+from rgbnir_jax.data.pipeline import CROP_MODES
 from rgbnir_jax.data.released import SUPERVISION
+from rgbnir_jax.data.renders import RENDER_MODES
+from rgbnir_jax.training.data import MIX_MODES
 from rgbnir_jax.models.attention import STATS_MODES
 from rgbnir_jax.inference.registry import KINDS, model_kind
 from rgbnir_jax.ops import KERNEL_SETS
@@ -37,7 +40,7 @@ def procedural_source(*, num_scenes: int = 64, height: int = 64, width: int = 96
 
 
 def folder_source(root: str, *, supervision: str = "lidar", lidar: bool = False, lidar_to_camera: str = "",
-                  weight: float = 1.0) -> ml_collections.ConfigDict:
+                  weight: float = 1.0, fraction: float = 1.0) -> ml_collections.ConfigDict:
     """A dataset folder (`open_dataset`).
 
     Frames with dense ground truth (`disparity/gt`, synthetic) are supervised by it.  Real frames by their
@@ -45,9 +48,11 @@ def folder_source(root: str, *, supervision: str = "lidar", lidar: bool = False,
     ground truth and its occlusion mask where a frame has it (the sequence loss), else their LiDAR points.
     `lidar=True` supervises every frame by its LiDAR points, dense ground truth or not.  `lidar_to_camera`: a
     release-style `jai_transform_left.npy` for the released layout, overriding the files' own matrix.
+    `fraction`: read only the first `floor(fraction * n)` of its n frames, in their order (the release trains on
+    the first half of Driving's list and the first tenth of FlyingThings3D's, train_model/ddp_raft_alter.py).
     """
     return ml_collections.ConfigDict(dict(kind="folder", root=root, supervision=supervision, lidar=lidar,
-                                          lidar_to_camera=lidar_to_camera, weight=weight))
+                                          lidar_to_camera=lidar_to_camera, weight=weight, fraction=fraction))
 
 
 SOURCES = {"procedural": procedural_source(), "folder": folder_source("")}
@@ -101,10 +106,21 @@ def base_config(task: str) -> ml_collections.ConfigDict:
     # data.vertical_crop_resize: the release's top-360-rows stretch, which it enables for SceneFlow's Driving
     # frames only (use it with a Driving-only source); data.augment: this project's own vertical flip and
     # per-modality brightness/contrast/gamma jitter, which neither the paper nor the release applies (off)
-    c.data = ml_collections.ConfigDict(dict(train=procedural_source(), mixed=[], first_epochs=1,
-                                            crop=(320, 720), augment=False, disparity_shift=False,
-                                            vertical_crop_resize=False, shuffle=True, workers=0,
-                                            read_threads=2, prefetch_batches=2))
+    # data.render: "per_epoch", a fresh render (lighting, exposure, noise) of every synthetic frame each epoch,
+    # key (seed, epoch, frame): the paper, which augments dynamically; "fixed": data.renders_per_frame renders
+    # per frame (10: the release's pre-rendered set, dataloader/augmentor.py SceneFlowConfig(augment_cnt=10)),
+    # epoch e reading render e mod N (rgbnir_jax/data/renders.py)
+    # data.mix: how data.mixed is drawn after data.first_epochs: "weights" (each item from source k with
+    # probability weight k: this project's) or "concat" (shuffled passes over the sources' concatenation, each
+    # cut to its `fraction`: the release's EntityDataSet list in train_model/ddp_raft_alter.py)
+    # data.crop_mode: "random" (a random data.crop window: this project's) or "centre" (the release's img_pad_np,
+    # with crop (544, 736): 540 x 720 rounded up to multiples of 32, larger frames centre-cropped, SceneFlow's
+    # 960 columns to 736, smaller ones padded at the bottom and right)
+    c.data = ml_collections.ConfigDict(dict(train=procedural_source(), mixed=[], first_epochs=1, mix="weights",
+                                            render="per_epoch", renders_per_frame=10,
+                                            crop=(320, 720), crop_mode="random", augment=False,
+                                            disparity_shift=False, vertical_crop_resize=False, shuffle=True,
+                                            workers=0, read_threads=2, prefetch_batches=2))
     c.distributed = ml_collections.ConfigDict(dict(coordinator_address="", num_processes=0, process_id=-1))
     c[task] = ml_collections.ConfigDict(_SECTIONS[task])
     return c
@@ -136,10 +152,27 @@ def _check_source(spec, name: str) -> None:
     _check_keys(spec, SOURCES[spec.kind], name + ".")
     if spec.kind == "procedural" and min(spec.num_scenes, spec.height, spec.width) < 1:
         raise ValueError(f"config.{name}: num_scenes, height and width must be positive")
+    if spec.kind == "folder" and not 0 < float(spec.get("fraction", 1.0)) <= 1:
+        raise ValueError(f"config.{name}.fraction must be in (0, 1], got {spec.fraction}")
     if spec.kind == "folder" and spec.get("supervision", "lidar") not in SUPERVISION:
         raise ValueError(f"config.{name}.supervision must be one of {SUPERVISION}, got {spec.supervision!r}")
     if spec.kind == "folder" and spec.get("lidar_to_camera") and not pathlib.Path(spec.lidar_to_camera).exists():
         raise FileNotFoundError(f"config.{name}.lidar_to_camera: {spec.lidar_to_camera!r} does not exist")
+
+
+def _check_data(data) -> None:
+    """The data section's own choices: render policy, mixture rule, crop mode."""
+    for name, value, choices in (("render", data.render, RENDER_MODES), ("mix", data.mix, MIX_MODES),
+                                 ("crop_mode", data.crop_mode, CROP_MODES)):
+        if value not in choices:
+            raise ValueError(f"config.data.{name} must be one of {choices}, got {value!r}")
+    if int(data.renders_per_frame) != data.renders_per_frame or data.renders_per_frame < 1:
+        raise ValueError(f"config.data.renders_per_frame must be a positive integer, got {data.renders_per_frame}")
+    if data.mix == "concat":
+        for i, spec in enumerate(data.mixed):
+            if spec.weight != 1.0:
+                raise ValueError(f"config.data.mixed.{i}.weight is {spec.weight}, but data.mix='concat' draws by "
+                                 "the sources' sizes (set fraction instead, or data.mix='weights')")
 
 
 def architecture(cfg):
@@ -163,6 +196,7 @@ def validate(cfg, *, check_paths: bool = True) -> None:
     _check_keys(cfg, base_config(cfg.task))
     for i, spec in enumerate(cfg.data.mixed):
         _check_source(spec, f"data.mixed.{i}")
+    _check_data(cfg.data)
     for key in ("num_steps", "batch_size", "log_every", "checkpoint_every", "accum_steps", "train_iters"):
         if int(cfg[key]) < 1:
             raise ValueError(f"config.{key} must be a positive integer, got {cfg[key]}")

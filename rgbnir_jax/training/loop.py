@@ -14,11 +14,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from rgbnir_jax.cli.folder_lock import hold_folder
-from rgbnir_jax.data.pipeline import make_pipeline
 from rgbnir_jax.training import sharding
 from rgbnir_jax.training.checkpointing import Checkpointer, abstract_like
 from rgbnir_jax.training.config import validate
-from rgbnir_jax.training.data import build_source, pipeline_options, to_device_batch
+from rgbnir_jax.training.data import make_training_pipeline, to_device_batch
 from rgbnir_jax.training.logging import RunLogger
 from rgbnir_jax.training.memory import compile_step
 from rgbnir_jax.training.plots import plot_loss_curve
@@ -106,13 +105,7 @@ def _train(config, workdir: pathlib.Path, stop_after_steps: int) -> list[dict]:
     setup = build_training(config)
     labels, state, step_fn, split = setup.labels, setup.state, setup.step_fn, setup.batch_sharding
 
-    source, shuffle = build_source(config.data, num_items=(config.num_steps + 1) * config.batch_size,
-                                   seed=config.seed)
-    pipeline = make_pipeline(source, batch_size=config.batch_size, crop=tuple(config.data.crop), seed=config.seed,
-                             shuffle=shuffle and config.data.shuffle, num_epochs=None, **pipeline_options(config.data),
-                             worker_count=config.data.workers, read_threads=config.data.read_threads,
-                             prefetch_batches=config.data.prefetch_batches)
-    batches = iter(pipeline)
+    batches = iter(make_training_pipeline(config))  # its data section, seed and task (training/data.py)
     ckpt = Checkpointer(workdir / "checkpoints", keep=config.keep_checkpoints)
     start, resumed = 0, None
     try:
