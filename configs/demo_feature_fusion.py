@@ -1,7 +1,8 @@
 """Demo weights: the feature-fusion model recipe (configs/feature_fusion.py: its freezing, schedule and losses)
 at demo size, started from the demo RAFT-Stereo and trained on procedural RGB-NIR scenes rendered under the
 four lighting conditions.  Departures from the recipe for a CPU demo: learning rate 3e-4 (the release's 1e-5
-barely moves in 300 steps), float32, batch 4, 40 x 72 crops, no real LiDAR frames.
+barely moves in 300 steps), float32, batch 4, 40 x 72 crops, no real LiDAR frames (so the photometric auxiliary
+covers every sample, not the real ones only).
 
     python train.py --config configs/demo_feature_fusion.py --workdir out/demo_feature_fusion \
         --config.init_checkpoint=checkpoints/demo/raft_stereo.npz
@@ -26,6 +27,7 @@ def get_config():
     c.keep_checkpoints = 1
     c.optim.learning_rate = 3e-4
     c.loss.photometric_weight = 0.1
+    c.loss.photometric_samples = "all"  # no real frames here; the committed demo weights were trained so
     c.data.train = procedural_source(num_scenes=96, height=48, width=80, seed=1, render=True)
     c.data.crop = (40, 72)
     c.data.augment = False

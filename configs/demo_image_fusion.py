@@ -1,7 +1,8 @@
 """Demo weights: HSVNet trained as configs/image_fusion.py trains it (photometric loss to the clean RGB the
 rendered frame came from, plus the disparity loss through the frozen demo RAFT-Stereo), at demo size on
 procedural scenes rendered under the four lighting conditions.  Departures for a CPU demo: the encoder trains
-too (no pretrained HSVNet encoder exists here), learning rate 1e-3, float32, batch 4, 40 x 72 crops, 60 steps.
+too (fresh: the demo RAFT-Stereo's fnet works at 1/8 scale, HSVNet's at 1/4), both views in the photometric
+loss (as the committed weights were trained), learning rate 1e-3, float32, batch 4, 40 x 72 crops, 60 steps.
 
     python train.py --config configs/demo_image_fusion.py --workdir out/demo_image_fusion \
         --config.image_fusion.stereo_checkpoint=checkpoints/demo/raft_stereo.npz
@@ -17,6 +18,9 @@ def get_config():
                         shared_backbone=False))  # the demo RAFT-Stereo's architecture
     c.image_fusion.stereo_checkpoint = "checkpoints/demo/raft_stereo.npz"
     c.image_fusion.image_weight = 150.0  # configs/image_fusion.py (the release's weights)
+    c.image_fusion.start = "checkpoint"  # fresh HSVNet (init_checkpoint empty): the demo RAFT's fnet is 1/8-scale
+    c.image_fusion.photometric = "paper"  # configs/image_fusion.py
+    c.image_fusion.photometric_views = "both"  # how the committed demo weights were trained
     c.frozen = (r"^stereo/", r"/\w+_bn\d/")
     c.train_iters = 4
     c.num_steps = 60

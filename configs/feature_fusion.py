@@ -41,8 +41,14 @@ Every choice and its source:
   `data.train` is one source).  Real frames are
   supervised by the dense BPNet pseudo ground truth with its occlusion mask where they have it (the paper; the
   release's `MyH5DataSet(bpnet_gt=True)`), else by their LiDAR points with the paper's box loss, r = 5,
-  weight 0.02 (the release's `depth_loss * 0.02`); the photometric warping loss as an auxiliary (paper),
-  weight 0.1 (our choice: the release leaves it off in this script).
+  weight 0.02 (the release's `depth_loss * 0.02`); the photometric warping loss as an auxiliary on the real
+  frames only (`loss.photometric_samples = "real"`: the paper), weight 0.1 (our choice: the release leaves it
+  off in this script).  The paper leaves open which images it warps and which predictions it scores: here the
+  RGB pair (`loss.photometric_modality = "rgb"`; "rgbnir" warps RGB and NIR as 4 channels, as the release's
+  unused SelfLoss call does) and the last prediction (our choice; the release's warp_reproject_loss weights
+  every prediction by 0.9^(n - i - 1)).
+- fusion freshly initialised as the release's net/fusion.py does (`models.init`; the paper is silent): local
+  attention convs Kaiming-normal fan-out, global attention convs Xavier-normal x 0.1, biases PyTorch's default.
 """
 
 from rgbnir_jax.training.config import base_config, folder_source
@@ -71,6 +77,8 @@ def get_config(options: str = ""):
     c.optim.weight_decay = 1e-4
     c.loss.lidar_weight = 0.02
     c.loss.photometric_weight = 0.1
+    c.loss.photometric_samples = "real"  # the paper: real frames only
+    c.loss.photometric_modality = "rgb"  # open in the paper; our choice
     c.data.train = folder_source("data/sceneflow")  # rendered on the fly (data.render)
     c.data.mixed = [folder_source("data/sceneflow", weight=1.0),
                     folder_source("data/real", supervision="pseudo", weight=1.0)]  # 1:1, ours

@@ -3,18 +3,31 @@
 and NIR of SceneFlow frames; its photometric loss is to the original RGB they were rendered from.
 
     python train.py --config configs/image_fusion.py --workdir runs/image_fusion \
-        --config.image_fusion.stereo_checkpoint=raftstereo-sceneflow.pth \
-        --config.init_checkpoint=model_image_fusion.pth --config.data.train.root=data/sceneflow
+        --config.image_fusion.stereo_checkpoint=raftstereo-sceneflow.pth --config.data.train.root=data/sceneflow
 
 Every choice and its source:
-- loss: 0.85 L1 + 0.15 SSIM of the fused image to the clean RGB, plus the disparity loss of a frozen
-  RAFT-Stereo run on the fused pair: the paper (Sec. 4.1).  Weights 150 (photometric) and 1 (disparity): the
-  release (`loss + rep_loss.mean() * 150` after `gt_loss`).
+- start `image_fusion.start = "raft_fnet"`: HSVNet's encoder from RAFT-Stereo's pretrained feature encoder,
+  the paper (Sec. 4.1); its 16 convolutions (`encoder.*` <- `fnet.*`, weights and biases) come from the fnet
+  of `init_checkpoint`, or when that is empty of `stereo_checkpoint` (the frozen RAFT-Stereo itself), the
+  encoder's batch norms, `fusion` and `channel_reduction` start fresh (`tasks.hsvnet_start`; fnet's instance
+  norms hold no parameters, so the batch norms start at mean 0, variance 1, scale 1, bias 0: the paper does
+  not say how they start).  The release's start, fine-tuning its trained HSVNet, is the option
+  `--config.image_fusion.start=checkpoint --config.init_checkpoint=model_image_fusion.pth` (ddp_hsv_color.py
+  resumes its own earlier HSVNet checkpoint).
+- fusion (bAFF) freshly initialised as the release's net/fusion.py initialises it (`models.init`): local
+  attention convs Kaiming-normal fan-out, global attention convs Xavier-normal x 0.1 (the paper is silent).
+- loss: `image_fusion.photometric = "paper"`, 0.85 L1 + 0.15 SSIM of the fused image to the clean RGB (the
+  paper, Sec. 4.1; its SSIM term read as the dissimilarity (1 - SSIM) / 2, the only reading that is a loss),
+  plus the disparity loss of a frozen RAFT-Stereo run on the fused pair (the paper).  The released weights
+  came from the release's `photometric = "release"`: 0.85 DSSIM + 0.15 L1 (`compute_reprojection_loss`).
+  `photometric_views = "left"`: the release's code scores the left view only (its right-view term is a
+  statement of its own, discarded); the paper does not say; "both" adds the right view.  Weights 150
+  (photometric) and 1 (disparity): the release (`loss + rep_loss.mean() * 150` after `gt_loss`).
 - disparity loss weights 0.9^(n - i - 1) over the 22 predictions (`loss.weighting = "paper"`): the paper's sum
   and the release's `loss_function.py` (RAFT-Stereo's adjusted weighting sums to 11.2 here, this to 9.0).
 - frozen: the RAFT-Stereo, HSVNet's encoder and every batch norm: the paper (only the fusion trains) and the
   release (`freeze_backbone = ["Extractor", "Updater", "Volume", "BatchNorm"]`, `freeze_bn`).  HSVNet's
-  encoder must come pretrained (`init_checkpoint`), the stereo network from `stereo_checkpoint`.
+  encoder must come pretrained (see start), the stereo network from `stereo_checkpoint`.
 - Adam (AdamW without weight decay), batch 16, mixed precision, about 20 epochs: the paper.  Learning rate
   1e-6: the release (`args.lr = 0.000001`).  22 RAFT-Stereo iterations: RAFT-Stereo's recipe.
 - data: SceneFlow rendered to RGB-NIR on the fly (`data.train.root` a SceneFlow folder), which carries the
@@ -33,6 +46,9 @@ def get_config():
     c.image_fusion.stereo_checkpoint = ""
     c.image_fusion.image_weight = 150.0
     c.image_fusion.disparity_weight = 1.0
+    c.image_fusion.start = "raft_fnet"  # the paper: the encoder from RAFT-Stereo's fnet
+    c.image_fusion.photometric = "paper"  # 0.85 L1 + 0.15 DSSIM; the released weights: "release"
+    c.image_fusion.photometric_views = "left"  # the release's code; the paper does not say
     c.loss.weighting = "paper"  # 0.9^(n - i - 1): the paper's sum and the release's loss_function.py
     c.frozen = (r"^stereo/", r"^fusion/encoder/", r"/\w+_bn\d/")
     c.compute_dtype = "auto"  # bfloat16 where it is faster, else float32

@@ -24,7 +24,7 @@ from rgbnir_jax.training.data import MIX_MODES
 from rgbnir_jax.models.attention import STATS_MODES
 from rgbnir_jax.inference.registry import KINDS, model_kind
 from rgbnir_jax.ops import KERNEL_SETS
-from rgbnir_jax.training.losses import WEIGHTINGS
+from rgbnir_jax.training.losses import PHOTOMETRIC_MODALITIES, PHOTOMETRIC_RULES, WEIGHTINGS
 
 __all__ = ["base_config", "procedural_source", "folder_source", "validate", "TASKS", "architecture"]
 
@@ -60,9 +60,16 @@ SOURCES = {"procedural": procedural_source(), "folder": folder_source("")}
 _SECTIONS = {
     "raft_stereo": dict(modality="rgb"),  # which images it matches: rgb | nir (repeated to 3 channels)
     "feature_fusion": dict(fusion_stats="batch"),  # the fusion's batch-norm statistics: batch | sample
-    # the frozen RAFT-Stereo run on the fused pair, and the weights of the photometric and disparity losses
-    "image_fusion": dict(stereo_checkpoint="", fusion_stats="batch", image_weight=1.0, disparity_weight=1.0),
+    # the frozen RAFT-Stereo run on the fused pair, and the weights of the photometric and disparity losses;
+    # start: "checkpoint" (HSVNet from init_checkpoint, fresh if empty) or "raft_fnet" (the paper, Sec. 4.1: the
+    # encoder from the fnet of init_checkpoint or else stereo_checkpoint, the rest fresh; tasks.hsvnet_start);
+    # photometric: "paper" (0.85 L1 + 0.15 DSSIM, Sec. 4.1) or "release" (0.85 DSSIM + 0.15 L1, the release's
+    # compute_reprojection_loss); photometric_views: "left" (the release's ddp_hsv_color.py; the paper does not
+    # say) or "both"
+    "image_fusion": dict(stereo_checkpoint="", fusion_stats="batch", image_weight=1.0, disparity_weight=1.0,
+                         start="checkpoint", photometric="paper", photometric_views="left"),
 }
+IMAGE_FUSION_STARTS = ("checkpoint", "raft_fnet")
 
 
 def base_config(task: str) -> ml_collections.ConfigDict:
@@ -97,8 +104,12 @@ def base_config(task: str) -> ml_collections.ConfigDict:
                                              clip_norm=1.0, extra_schedule_steps=100))
     # loss.weighting: "raft_stereo" (gamma**(15 / (n - 1)) per step, princeton-vl's train_stereo.py) or "paper"
     # (plain gamma**(n - i - 1): Kim and Baek's sequence loss and the release's loss_function.py)
+    # loss.photometric_samples: the warping auxiliary on "real" frames only (the paper; the batch's `real`) or
+    # "all"; loss.photometric_modality: the images it warps, "rgb" or "rgbnir" (RGB and NIR as 4 channels, the
+    # release's SelfLoss in ddp_raft_alter.py, which leaves it off); the last prediction only (our choice)
     c.loss = ml_collections.ConfigDict(dict(gamma=0.9, weighting="raft_stereo", max_disparity=700.0, lidar_weight=0.0,
-                                            lidar_radius=5, lidar_max_points=4096, photometric_weight=0.0))
+                                            lidar_radius=5, lidar_max_points=4096, photometric_weight=0.0,
+                                            photometric_samples="real", photometric_modality="rgb"))
     # data.workers: loader processes (0: threads of this one); read_threads, prefetch_batches: the loader's
     # threads and how many batches they prepare ahead of the step
     # data.disparity_shift: the release's disparity-shift augmentation of synthetic frames (dataloader/
@@ -204,6 +215,11 @@ def validate(cfg, *, check_paths: bool = True) -> None:
     checks = [("compute_dtype", cfg.compute_dtype, COMPUTE_DTYPES), ("kernels", cfg.kernels, KERNEL_SETS),
               ("memory.stem_dtype", cfg.memory.stem_dtype, ("float32", "compute")),
               ("loss.weighting", cfg.loss.weighting, WEIGHTINGS),
+              ("loss.photometric_samples", cfg.loss.photometric_samples, ("real", "all")),
+              ("loss.photometric_modality", cfg.loss.photometric_modality, PHOTOMETRIC_MODALITIES),
+              (f"{cfg.task}.start", section.get("start", "checkpoint"), IMAGE_FUSION_STARTS),
+              (f"{cfg.task}.photometric", section.get("photometric", "paper"), tuple(PHOTOMETRIC_RULES)),
+              (f"{cfg.task}.photometric_views", section.get("photometric_views", "left"), ("left", "both")),
               (f"{cfg.task}.modality", section.get("modality", "rgb"), ("rgb", "nir")),
               (f"{cfg.task}.fusion_stats", section.get("fusion_stats", "batch"), STATS_MODES)]
     for name, value, choices in checks:
@@ -239,9 +255,9 @@ def _check_pretrained_start(cfg) -> None:
     if cfg.task == "image_fusion":
         needed = [("image_fusion.stereo_checkpoint", cfg.image_fusion.stereo_checkpoint,
                    "the frozen RAFT-Stereo, e.g. raftstereo-sceneflow.pth")]
-        if any("encoder" in pattern for pattern in cfg.frozen):
+        if any("encoder" in pattern for pattern in cfg.frozen) and cfg.image_fusion.start == "checkpoint":
             needed.append(("init_checkpoint", cfg.init_checkpoint, "HSVNet weights with a trained encoder, e.g. "
-                           "the release's model_image_fusion.pth"))
+                           "the release's model_image_fusion.pth, or image_fusion.start='raft_fnet'"))
     for name, value, what in needed:
         if not value:
             raise ValueError(f"config.{name} is empty but config.frozen freezes pretrained parts: pass "

@@ -15,7 +15,7 @@ from rgbnir_jax.training.ssim import ssim
 
 __all__ = ["sequence_weights", "sequence_loss", "disparity_metrics", "lidar_points", "lidar_loss",
            "lidar_sequence_loss", "photometric_error", "warp_right_to_left", "occlusion_mask", "photometric_warp_loss",
-           "image_fusion_loss", "masked_mean"]
+           "image_fusion_loss", "masked_mean", "PHOTOMETRIC_RULES", "PHOTOMETRIC_MODALITIES"]
 
 
 def masked_mean(x: jax.Array, mask: jax.Array) -> jax.Array:
@@ -195,20 +195,37 @@ def occlusion_mask(disparity: jax.Array) -> jax.Array:
     return (xr < later_min) & (xr >= 0.0)
 
 
-def photometric_warp_loss(disparity: jax.Array, left: jax.Array, right: jax.Array, **error_kwargs) -> jax.Array:
+PHOTOMETRIC_MODALITIES = ("rgb", "rgbnir")
+
+
+def photometric_warp_loss(disparity: jax.Array, left: jax.Array, right: jax.Array, *,
+                          samples: jax.Array | None = None, **error_kwargs) -> jax.Array:
     """Self-supervised loss: `photometric_error(left, warp(right, d))` over pixels visible in both views.
 
-    disparity: (N, H, W) px; left, right: (N, H, W, C) 0..255.  The visibility mask is computed from the
-    prediction without gradient.  Returns a scalar in [0, 1].
+    disparity: (N, H, W) px; left, right: (N, H, W, C) 0..255.  samples: optional (N,) bool, the samples the
+    loss covers (the others count for nothing; none of them gives 0).  The visibility mask is computed from
+    the prediction without gradient.  Returns a scalar in [0, 1].
     """
     mask = jax.lax.stop_gradient(occlusion_mask(disparity))
+    if samples is not None:
+        mask = mask & samples.astype(bool)[:, None, None]
     err = photometric_error(left, warp_right_to_left(right, disparity), **error_kwargs)
     return masked_mean(err, mask)
 
 
-def image_fusion_loss(fused: jax.Array, target: jax.Array, **error_kwargs) -> jax.Array:
-    """The image-fusion photometric loss to the clean RGB: mean of `photometric_error` (0.85 L1 + 0.15 DSSIM).
+# (L1 weight, DSSIM weight) of the image-fusion loss.  "paper": Sec. 4.1's 0.85 L1 + 0.15 SSIM, its SSIM term
+# read as the dissimilarity (1 - SSIM) / 2 (the only reading under which a loss falls as the images agree);
+# "release": its `compute_reprojection_loss` (monodepth2's), 0.85 DSSIM + 0.15 L1.
+PHOTOMETRIC_RULES = {"paper": (0.85, 0.15), "release": (0.15, 0.85)}
 
-    fused, target: (N, H, W, 3) 0..255.  Returns a scalar in [0, 1].
+
+def image_fusion_loss(fused: jax.Array, target: jax.Array, *, rule: str = "paper", **error_kwargs) -> jax.Array:
+    """The image-fusion photometric loss to the clean RGB: the mean of `photometric_error` over every pixel.
+
+    fused, target: (N, H, W, 3) 0..255.  rule: `PHOTOMETRIC_RULES`' "paper" (0.85 L1 + 0.15 DSSIM) or
+    "release" (0.85 DSSIM + 0.15 L1).  Returns a scalar in [0, 1].
     """
-    return jnp.mean(photometric_error(fused, target, **error_kwargs))
+    if rule not in PHOTOMETRIC_RULES:
+        raise ValueError(f"rule must be one of {tuple(PHOTOMETRIC_RULES)}, got {rule!r}")
+    l1_weight, ssim_weight = PHOTOMETRIC_RULES[rule]
+    return jnp.mean(photometric_error(fused, target, l1_weight=l1_weight, ssim_weight=ssim_weight, **error_kwargs))

@@ -4,7 +4,8 @@
 `rgb_left`, `rgb_right` (B, H, W, 3) and `nir_left`, `nir_right` (B, H, W, 1) uint8 0..255 (and for the
 image fusion the clean `rgb_left_clean`, `rgb_right_clean` they were rendered from), `disparity`
 (B, H, W) float32 px (NaN unknown), `valid` (B, H, W) bool, `fx` (B,) px, `baseline_m` (B,) metres, `lidar`
-(B,) bool (the sample's ground truth is sparse LiDAR: LiDAR loss instead of the dense sequence loss).
+(B,) bool (the sample's ground truth is sparse LiDAR: LiDAR loss instead of the dense sequence loss) and
+`real` (B,) bool (a captured frame, LiDAR- or pseudo-supervised, not a synthetic one).
 Batch norms run on their running statistics (frozen BN, the recipe), so `model_state` is read, never written.
 """
 
@@ -18,7 +19,9 @@ import jax.numpy as jnp
 
 from rgbnir_jax.contract import CLEAN_KEYS
 from rgbnir_jax.fusion.learned import image_fusion_forward
+from rgbnir_jax.checkpoint import describe_checkpoint, read_state_dict
 from rgbnir_jax.inference import load_feature_fusion_model, load_image_fusion_model, load_stereo_model
+from rgbnir_jax.inference.loading import hsvnet_from_raft_stereo, is_raft_stereo_state
 from rgbnir_jax.inference.programs import build_module
 from rgbnir_jax.models.refinement import stereo_forward
 from rgbnir_jax.inference.registry import model_kind
@@ -26,7 +29,7 @@ from rgbnir_jax.ops import compute_dtype as resolve_dtype, kernel_set
 from rgbnir_jax.training import losses
 from rgbnir_jax.training.config import architecture
 
-__all__ = ["Task", "make_task", "build"]
+__all__ = ["Task", "make_task", "build", "hsvnet_start", "real_frames"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -35,8 +38,17 @@ class Task:
     loss_fn: Callable  # (params, model_state, batch, key) -> (loss, metrics)
 
 
+def real_frames(batch):
+    """(B,) bool, the captured frames of a batch (its `real` marker; the LiDAR flag alone would miss the
+    frames supervised by pseudo ground truth)."""
+    return batch["real"]
+
+
 def _supervised(preds, batch, cfg, key, *, left=None, right=None):
-    """Dense sequence loss (+ LiDAR loss on `lidar` samples, + photometric warp auxiliary) of (n, B, H, W)."""
+    """Dense sequence loss (+ LiDAR loss on `lidar` samples, + photometric warp auxiliary) of (n, B, H, W).
+
+    The photometric term warps `right` to `left` (the images it is given, (B, H, W, C)) by the last
+    prediction, over the real frames only (`loss.photometric_samples = "real"`, the paper) or every sample."""
     lidar = batch["lidar"][:, None, None]
     valid = batch["valid"]
     dense = losses.sequence_loss(preds, batch["disparity"], valid & ~lidar, gamma=cfg.loss.gamma,
@@ -51,7 +63,8 @@ def _supervised(preds, batch, cfg, key, *, left=None, right=None):
         parts["lidar_loss"] = lid
         loss = loss + cfg.loss.lidar_weight * lid
     if cfg.loss.photometric_weight > 0:
-        photo = losses.photometric_warp_loss(preds[-1], left, right)
+        samples = real_frames(batch) if cfg.loss.photometric_samples == "real" else None
+        photo = losses.photometric_warp_loss(preds[-1], left, right, samples=samples)
         parts["photometric_loss"] = photo
         loss = loss + cfg.loss.photometric_weight * photo
     metrics = losses.disparity_metrics(preds[-1], batch["disparity"], valid, max_disparity=cfg.loss.max_disparity)
@@ -93,20 +106,50 @@ def feature_fusion_task(cfg) -> Task:
         images = tuple(batch[k].astype(jnp.float32) for k in ("rgb_left", "rgb_right", "nir_left", "nir_right"))
         _, flow = stereo_forward(model, {"params": params, **model_state}, images, cfg.train_iters,
                                  all_predictions=True)
-        return _supervised(-flow.astype(jnp.float32), batch, cfg, key, left=images[0], right=images[1])
+        left, right = images[:2]
+        if cfg.loss.photometric_modality == "rgbnir":  # RGB and NIR as 4 channels, as the release's SelfLoss
+            left, right = (jnp.concatenate(pair, -1) for pair in ((images[0], images[2]), (images[1], images[3])))
+        return _supervised(-flow.astype(jnp.float32), batch, cfg, key, left=left, right=right)
 
     return Task(init, loss_fn)
+
+
+def hsvnet_start(cfg):
+    """HSVNet's starting variables for `cfg.image_fusion.start`.
+
+    "raft_fnet" (the paper, Sec. 4.1): the encoder's convolutions from the `fnet` of `init_checkpoint`, or when
+    that is empty of `image_fusion.stereo_checkpoint`, a RAFT-Stereo checkpoint of any source kind; the rest
+    fresh (seed `cfg.seed`).  "checkpoint": `load_image_fusion_model(init_checkpoint)` (a whole HSVNet such as
+    the release's `model_image_fusion.pth`, or fresh when empty).  Says on stderr where each part came from.
+    """
+    section = cfg.image_fusion
+    if section.start == "checkpoint":
+        return load_image_fusion_model(cfg.init_checkpoint or None, seed=cfg.seed).variables
+    source = cfg.init_checkpoint or section.stereo_checkpoint
+    if not source:
+        raise ValueError("config.image_fusion.start='raft_fnet' needs a RAFT-Stereo checkpoint: set "
+                         "config.init_checkpoint or config.image_fusion.stereo_checkpoint")
+    state = read_state_dict(source)
+    if not is_raft_stereo_state(state):
+        raise ValueError(f"config.image_fusion.start='raft_fnet': {source} is not a RAFT-Stereo checkpoint "
+                         "(it looks like " + describe_checkpoint(state) + "); use start='checkpoint' for an HSVNet")
+    variables, copied = hsvnet_from_raft_stereo(state, seed=cfg.seed)
+    print(f"image_fusion: HSVNet encoder convolutions ({len(copied)} tensors, encoder.* <- fnet.*) from {source}; "
+          f"the encoder's batch norms, fusion and channel_reduction fresh (seed {cfg.seed})", file=sys.stderr)
+    return variables
+
+
 def image_fusion_task(cfg) -> Task:
-    """HSVNet: photometric loss (0.85 L1 + 0.15 DSSIM) of the fused rendered pair to the clean RGB it was
-    rendered from, plus the disparity loss of a frozen RAFT-Stereo run on the fused pair.  Parameters live
-    under `fusion/...` and `stereo/...`."""
+    """HSVNet: photometric loss (`image_fusion.photometric`'s rule) of the fused rendered image to the clean RGB
+    it was rendered from (left view, or both: `image_fusion.photometric_views`), plus the disparity loss of a
+    frozen RAFT-Stereo run on the fused pair.  Parameters live under `fusion/...` and `stereo/...`."""
     section = cfg.image_fusion
     fusion = build("image_fusion", None, cfg, fusion_stats=section.fusion_stats)
     arch = architecture(cfg)
     stereo = build("raft_stereo", arch, cfg)
 
     def init():
-        f = load_image_fusion_model(cfg.init_checkpoint or None, seed=cfg.seed).variables
+        f = hsvnet_start(cfg)
         s = load_stereo_model(section.stereo_checkpoint or None, arch, seed=cfg.seed + 1).variables
         return {c: {"fusion": f.get(c, {}), "stereo": s.get(c, {})} for c in set(f) | set(s)}
 
@@ -118,7 +161,10 @@ def image_fusion_task(cfg) -> Task:
         # the rendered (relit, noisy) pair in, the clean RGB it was rendered from as the target (Sec. 4.1);
         # the stereo pair is fused in one batch, as the release does
         fused = image_fusion_forward(fusion, fv, both(("rgb_left", "rgb_right")), both(("nir_left", "nir_right")))
-        photo = losses.image_fusion_loss(fused, both(CLEAN_KEYS))
+        # the release's loss covers the left view only (ddp_hsv_color.py: its right-view term is a statement of
+        # its own, discarded); the fused batch is [left_0..left_{b-1}, right_0..right_{b-1}]
+        views = slice(None) if section.photometric_views == "both" else slice(0, b)
+        photo = losses.image_fusion_loss(fused[views], both(CLEAN_KEYS)[views], rule=section.photometric)
         _, flow = stereo_forward(stereo, sv, (fused[:b], fused[b:]), cfg.train_iters, all_predictions=True)
         disp_loss, metrics = _supervised(-flow.astype(jnp.float32), batch, cfg, key)
         loss = section.image_weight * photo + section.disparity_weight * disp_loss
