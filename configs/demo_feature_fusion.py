@@ -1,4 +1,4 @@
-"""Demo weights: the feature-fusion model recipe (configs/feature_fusion.py: its freezing, schedule and losses)
+r"""Demo weights: the feature-fusion model recipe (configs/feature_fusion.py: its freezing, schedule and losses)
 at demo size, started from the demo RAFT-Stereo and trained on procedural RGB-NIR scenes rendered under the
 four lighting conditions.  Departures from the recipe for a CPU demo: learning rate 3e-4 (the release's 1e-5
 barely moves in 300 steps), float32, batch 4, 40 x 72 crops, no real LiDAR frames (so the photometric auxiliary

@@ -1,4 +1,4 @@
-"""Demo weights: HSVNet trained as configs/image_fusion.py trains it (photometric loss to the clean RGB the
+r"""Demo weights: HSVNet trained as configs/image_fusion.py trains it (photometric loss to the clean RGB the
 rendered frame came from, plus the disparity loss through the frozen demo RAFT-Stereo), at demo size on
 procedural scenes rendered under the four lighting conditions.  Departures for a CPU demo: the encoder trains
 too (fresh: the demo RAFT-Stereo's fnet works at 1/8 scale, HSVNet's at 1/4), both views in the photometric

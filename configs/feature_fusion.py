@@ -1,9 +1,9 @@
-"""The paper's feature-fusion stereo network (bAFF, fused-then-NIR alternation), trained as the authors' release
+r"""The paper's feature-fusion stereo network (bAFF, fused-then-NIR alternation), trained as the authors' release
 trains it (`train_model/ddp_raft_alter.py` of divisonofficer/Pixel_aligned_RGB_NIR_Stereo) where the paper is
 silent.  Start from a RAFT-Stereo checkpoint (required: the frozen parts must be pretrained).
 
-    python train.py --config configs/feature_fusion.py --workdir runs/feature_fusion \
-        --config.init_checkpoint=raftstereo-sceneflow.pth --config.data.train.root=data/sceneflow \
+    python train.py --config configs/feature_fusion.py --workdir out/feature_fusion \
+        --config.init_checkpoint=checkpoints/raftstereo-sceneflow.pth --config.data.train.root=data/sceneflow \
         --config.data.mixed[0].root=data/sceneflow --config.data.mixed[1].root=data/real
     # the release's data: --config=configs/feature_fusion.py:release_mix,release_crop (see data below)
 

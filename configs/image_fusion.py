@@ -1,9 +1,9 @@
-"""The paper's learned image fusion (HSVNet) trained as the paper says, and as the authors' release
+r"""The paper's learned image fusion (HSVNet) trained as the paper says, and as the authors' release
 (`train_model/ddp_hsv_color.py`) does where the paper is silent.  HSVNet sees the rendered (relit, noisy) RGB
 and NIR of SceneFlow frames; its photometric loss is to the original RGB they were rendered from.
 
-    python train.py --config configs/image_fusion.py --workdir runs/image_fusion \
-        --config.image_fusion.stereo_checkpoint=raftstereo-sceneflow.pth --config.data.train.root=data/sceneflow
+    python train.py --config configs/image_fusion.py --workdir out/image_fusion \
+        --config.image_fusion.stereo_checkpoint=checkpoints/raftstereo-sceneflow.pth --config.data.train.root=data/sceneflow
 
 Every choice and its source:
 - start `image_fusion.start = "raft_fnet"`: HSVNet's encoder from RAFT-Stereo's pretrained feature encoder,

@@ -1,8 +1,8 @@
-"""Fine-tune RAFT-Stereo (the standard architecture) with the reference recipe: AdamW 2e-4, weight decay 1e-5,
+r"""Fine-tune RAFT-Stereo (the standard architecture) with the reference recipe: AdamW 2e-4, weight decay 1e-5,
 one-cycle linear schedule with 1 % warm-up, clip 1.0, frozen batch norm, 22 iterations, sequence loss.
 
-    python train.py --config configs/raft_stereo.py --workdir runs/raft_stereo \
-        --config.init_checkpoint=raftstereo-sceneflow.pth --config.data.train.root=data/sceneflow
+    python train.py --config configs/raft_stereo.py --workdir out/raft_stereo \
+        --config.init_checkpoint=checkpoints/raftstereo-sceneflow.pth --config.data.train.root=data/sceneflow
     # NIR stereo instead of RGB:  --config.raft_stereo.modality=nir ; mixed precision:  --config.compute_dtype=bfloat16
 
 Data: a SceneFlow folder rendered to RGB-NIR on the fly, a fresh render per epoch (`data.render = "per_epoch"`,

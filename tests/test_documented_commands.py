@@ -363,3 +363,21 @@ def test_a_demo_config_run_from_another_folder_finds_its_checkpoint(tmp_path, ca
     err = capsys.readouterr().err.strip().splitlines()
     assert err == [f"train.py: error: --config.init_checkpoint: no such checkpoint: no/such.npz (relative to "
                    f"{tmp_path}); pass an existing file or folder"], err
+
+
+def test_the_configs_docstrings_keep_their_line_continuations_and_the_readmes_paths():
+    """`help(config)` shows the commands as written (a raw docstring keeps each `\\`), and the commands use the
+    paths the README and the code use: `checkpoints/` for released weights, `out/` for workdirs."""
+    import importlib.util
+
+    for path in sorted((REPO / "configs").glob("*.py")):
+        spec = importlib.util.spec_from_file_location(f"config_{path.stem}", path)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        source = path.read_text()
+        written = source[:source.index('"""', source.index('"""') + 3)]
+        assert module.__doc__.count("\\\n") == written.count("\\\n"), path.name
+        commands = [c for where, c in COMMANDS if where == f"configs/{path.name}"]
+        for command in commands:
+            assert "--workdir runs/" not in command, (path.name, command)
+            assert not re.search(r"=(raftstereo|model_)[\w-]*\.pth", command), (path.name, command)
