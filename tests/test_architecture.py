@@ -13,11 +13,12 @@ import pytest
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 PACKAGES = ("rgbnir_jax", "acquisition", "benchmarks")
-# optional dependencies (extras; "onnx" covers onnxruntime), platform-only modules, slow-to-import plotting,
+# optional dependencies (extras; "onnx" covers onnxruntime), platform-only modules, slow-to-import plotting and
+# orbax (only for orbax folders: a third of a second in every command that reads .npz or .pth),
 # tensorboardX (it imports torch whenever torch is installed), scipy.spatial (27 MB in every trainer process
 # for two LiDAR functions), hardware drivers, and the authors' release (a user's clone, imported by the
 # training benchmark from RGBNIR_RELEASE_SRC)
-DEFERRED_OK = ("torch", "harvesters", "genicam", "ouster", "jax2onnx", "onnx", "matplotlib", "termios", "tty",
+DEFERRED_OK = ("torch", "harvesters", "genicam", "ouster", "jax2onnx", "onnx", "matplotlib", "orbax", "termios", "tty",
                "tensorboardX", "scipy.spatial", "acquisition.drivers", "acquisition.interactive",
                "net.feature_fusion")
 

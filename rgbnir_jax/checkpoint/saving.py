@@ -22,7 +22,6 @@ import shutil
 from typing import Any, Iterator, Mapping
 
 import numpy as np
-import orbax.checkpoint as ocp
 import safetensors
 import safetensors.numpy
 
@@ -157,6 +156,7 @@ def save_variables(path: str | os.PathLike, variables: Any, metadata: Mapping[st
             safetensors.numpy.save_file({k: np.ascontiguousarray(v) for k, v in tensors.items()}, str(tmp),
                                         metadata={SAFETENSORS_META: meta})
         else:
+            import orbax.checkpoint as ocp  # only where an orbax folder is met: a slow import
             with ocp.StandardCheckpointer() as checkpointer:
                 checkpointer.save(tmp, variables)
             files = sorted(entry.name for entry in tmp.iterdir())

@@ -14,7 +14,6 @@ import pathlib
 from typing import Any, Mapping
 
 import numpy as np
-import orbax.checkpoint as ocp
 import safetensors.numpy
 
 from rgbnir_jax.checkpoint.convert import variables_to_state_dict
@@ -85,6 +84,7 @@ def _restore_raw(path: pathlib.Path) -> Any:
             f"{path} is a train.py workdir, not a model checkpoint; write its model with `python -m "
             f"rgbnir_jax.training.extract {path} OUT.npz` and load OUT.npz")
     try:
+        import orbax.checkpoint as ocp  # only where an orbax folder is met: a slow import
         with ocp.StandardCheckpointer() as checkpointer:
             return checkpointer.restore(path.absolute())
     except Exception as err:  # noqa: BLE001 -- a missing shard or metadata file, bad bytes, not orbax at all

@@ -34,8 +34,10 @@ import jax.monitoring
 from jax.experimental.compilation_cache import compilation_cache
 from tqdm import tqdm
 
+from rgbnir_jax.cli.program_store import enable_program_store
+
 __all__ = ["CACHE_ENV", "FLAG_HELP", "MIN_COMPILE_TIME_S", "SLOW_COMPILE_S", "announce_compile",
-           "announce_slow_compiles", "cache_dir", "enable_compile_cache", "setup_command_line"]
+           "announce_slow_compiles", "cache_dir", "enable_compile_cache", "program_dir", "setup_command_line"]
 
 CACHE_ENV = "RGBNIR_COMPILE_CACHE"
 # Programs that compile faster than this are not written to the cache (not worth a file read).
@@ -55,6 +57,11 @@ def cache_dir() -> pathlib.Path:
     """The command lines' compilation cache: `$XDG_CACHE_HOME/rgbnir-jax/xla`, else `~/.cache/rgbnir-jax/xla`."""
     base = os.environ.get("XDG_CACHE_HOME") or str(pathlib.Path.home() / ".cache")
     return pathlib.Path(base) / "rgbnir-jax" / "xla"
+
+
+def program_dir() -> pathlib.Path:
+    """The command lines' traced programs (`program_store.py`): `cache_dir()`'s sibling `programs`."""
+    return cache_dir().parent / "programs"
 
 
 def _enabled_by_environment() -> bool:
@@ -222,6 +229,10 @@ def announce_compile(what: str) -> Iterator[None]:
 
 def setup_command_line(enabled: bool = True) -> pathlib.Path | None:
     """What a command line calls before it compiles anything: the persistent compilation cache
-    (`enable_compile_cache(enabled)`: the folder, or None when off) and the `compiling ...` lines."""
+    (`enable_compile_cache(enabled)`: the folder, or None when off), beside it the traced programs
+    (`program_store.py`, in `program_dir()`: a second run skips tracing as well), and the `compiling ...` lines."""
     announce_slow_compiles()
-    return enable_compile_cache(enabled)
+    folder = enable_compile_cache(enabled)
+    if folder is not None:
+        enable_program_store(program_dir())
+    return folder

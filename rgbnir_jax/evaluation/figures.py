@@ -13,19 +13,26 @@ import json
 import math
 import pathlib
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402 -- after the backend choice
-import numpy as np  # noqa: E402
-
-from .methods import INPUT_LABELS, METHODS  # noqa: E402
-from .report import TABLE_METRICS  # noqa: E402
-from .runner import FIGDATA  # noqa: E402
+from .methods import INPUT_LABELS, METHODS
+from .report import TABLE_METRICS
+from .runner import FIGDATA
 
 ERROR_MAX_PX = 5.0
 BAR_METRICS = ("bench_epe", "bench_bad", "depth_rmse", "depth_mae", "delta1", "depth_fail", "disp_mae", "disp_rmse", "disp_lt1", "disp_lt3",
                "disp_lt5")
+
+
+def _pyplot():
+    """matplotlib's pyplot on the Agg backend, imported when the first figure is drawn (a slow import that
+    `eval.py` need not pay before its first frame)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
 
 
 def _show(ax, image, title, **kwargs):
@@ -54,6 +61,7 @@ def condition_figure(folder, path, title: str = "") -> pathlib.Path | None:
     disp_kw = {"cmap": "turbo", "vmin": float(lo), "vmax": float(max(hi, lo + 1e-3))}
     inputs.append((gt, "ground truth disparity", disp_kw))
     cols = max(len(inputs), len(methods))
+    plt = _pyplot()
     fig, axes = plt.subplots(3, cols, figsize=(1.9 * cols + 1.0, 5.2), squeeze=False, layout="constrained")
     for ax in axes.ravel():
         ax.axis("off")
@@ -86,6 +94,7 @@ def metric_bars(results: dict, path) -> pathlib.Path | None:
         return None
     ncols = 2
     nrows = math.ceil(len(shown) / ncols)
+    plt = _pyplot()
     fig, axes = plt.subplots(nrows, ncols, figsize=(max(8, 0.9 * len(methods)) * ncols / 1.4, 2.6 * nrows),
                              squeeze=False)
     width = 0.8 / len(conditions)

@@ -19,13 +19,14 @@ from __future__ import annotations
 
 import dataclasses
 import fnmatch
+import functools
 from typing import Any
 
 import cv2
-import jax
 import numpy as np
 
 from rgbnir_jax.checkpoint import tensor_digest, variables_to_state_dict
+from rgbnir_jax.cli.program_store import stored_jit
 from rgbnir_jax.fusion import classical
 from rgbnir_jax.ops import compute_dtype, kernel_set
 
@@ -177,8 +178,10 @@ def sgbm_disparity(left, right, max_disparity: int, block_size: int = 5) -> tupl
     return _fill_invalid(raw, valid), float(valid.mean())
 
 
+@functools.lru_cache(maxsize=None)
 def _classical(name: str):
-    return jax.jit(classical.CLASSICAL_FUSIONS[CLASSICAL_INPUTS[name]])
+    fusion = CLASSICAL_INPUTS[name]
+    return stored_jit(classical.CLASSICAL_FUSIONS[fusion], name=f"classical {fusion}", static=fusion)
 
 
 class MethodRunner:

@@ -23,6 +23,7 @@ import jax.numpy as jnp
 
 from rgbnir_jax.checkpoint import (path_names, read_metadata, read_state_dict, state_dict_to_variables, strip_module_prefix,
                                    to_flax_array, torch_key)
+from rgbnir_jax.cli.program_store import stored_value
 from rgbnir_jax.contract import parse_compute_dtype
 from rgbnir_jax.inference.models import FeatureFusionModel, ImageFusionModel, RandomWeightsWarning, StereoModel
 from rgbnir_jax.inference.programs import build_module, check_config
@@ -48,7 +49,8 @@ def declared_shapes(kind: str, config: Any) -> Any:
     rgb = jnp.zeros((1, size, size, 3), jnp.float32)
     nir = jnp.zeros((1, size, size, 1), jnp.float32)
     images = {"raft_stereo": (rgb, rgb), "feature_fusion": (rgb, rgb, nir, nir), "image_fusion": (rgb, nir)}
-    return module_shapes(module, *images[kind])
+    # tracing the initialisation costs a command's second run about a second per model: kept with the programs
+    return stored_value("declared_shapes", repr((kind, config)), lambda: module_shapes(module, *images[kind]))
 
 
 def variable_shapes(kind: str, config: Any) -> Any:

@@ -17,6 +17,7 @@ import flax.errors
 import jax
 import jax.numpy as jnp
 
+from rgbnir_jax.cli.program_store import stored_jit
 from rgbnir_jax.contract import PAD_DIVISOR, check_choice, check_iters, parse_compute_dtype
 from rgbnir_jax.fusion.guided_filter import BORDERS
 from rgbnir_jax.fusion.learned import image_fusion_forward
@@ -69,7 +70,7 @@ def _unbatched(images: tuple) -> tuple:
     return images
 
 
-def _stereo_program(module, iters: int, all_predictions: bool, maker: str) -> Callable:
+def _stereo_program(module, iters: int, all_predictions: bool, maker: str, static: str) -> Callable:
     factor = module.config.downsample_factor
 
     def disparity_fn(variables, *images, init=None):
@@ -98,7 +99,7 @@ def _stereo_program(module, iters: int, all_predictions: bool, maker: str) -> Ca
             raise variables_mismatch(error, module.config, maker) from None
         return -crop(flow_up, pads)
 
-    return jax.jit(disparity_fn)
+    return stored_jit(disparity_fn, name=f"{maker} disparity_fn", static=static)
 
 
 def compiled_program(kind: str, config: Any, *, compute_dtype: str = "float32", iters: int = 1,
@@ -121,11 +122,13 @@ def _cached_program(kind, config, compute_dtype, iters, all_predictions, fusion_
                     kernels):
     module = build_module(kind, config, compute_dtype=compute_dtype, kernels=kernels,
                           **({} if kind == "raft_stereo" else {"fusion_stats": fusion_stats}))
+    # everything the program depends on besides its arguments, for the program store (cli/program_store.py)
+    static = repr((kind, config, str(compute_dtype), iters, all_predictions, fusion_stats, border, release_crop,
+                   repr(kernels)))
     if kind != "image_fusion":
         maker = "make_disparity_fn" if kind == "raft_stereo" else "make_feature_fusion_fn"
-        return _stereo_program(module, iters, all_predictions, maker)
+        return _stereo_program(module, iters, all_predictions, maker, static)
 
-    @jax.jit
     def fuse_fn(variables, rgb, nir):
         rgb, nir = _unbatched((jnp.asarray(rgb), jnp.asarray(nir)))
         try:
@@ -134,7 +137,7 @@ def _cached_program(kind, config, compute_dtype, iters, all_predictions, fusion_
         except flax.errors.FlaxError as error:
             raise variables_mismatch(error, None, "make_image_fusion_fn") from None
 
-    return fuse_fn
+    return stored_jit(fuse_fn, name="make_image_fusion_fn fuse_fn", static=static)
 
 
 def make_disparity_fn(config: RAFTStereoConfig, iters: int, *, compute_dtype: Any = "float32",
