@@ -1,0 +1,231 @@
+"""`python -m rgbnir_jax.experiments.ablations schedules|fusions|encoder [--quick] [--out DIR]`: the paper's
+ablations, each variant trained with a small stated budget and evaluated, tabled beside the paper's numbers.
+
+What a variant changes, the budgets and the paper's numbers: `ablations_variants.py`.  Each variant trains with
+`rgbnir_jax.training.loop.train` on procedural RGB-NIR scenes and is evaluated by `rgbnir_jax.evaluation`
+(`evaluate` on a held-out `ProceduralSequence`: disparity EPE and bad-3 against the dense truth, depth RMSE in
+metres at its LiDAR-like points, the paper's metric).
+
+Files under `--out` (default `out/ablations/<ablation>`, one writer at a time, `cli.folder_lock`):
+- `ablation.json`: the ablation, the budget and every variant's resolved training config.  A rerun with other
+  settings is refused with one line saying what differs (the rule of `evaluation/runner.py`), unless `--fresh`,
+  which removes what this command wrote there first; variants new to the folder are added.
+- `<variant>/work/`: the training run (resumes from its checkpoint); `<variant>/model.npz`: its weights;
+  `<variant>/eval/`: the evaluation's records (resume too); `<variant>/result.json`: the variant's numbers,
+  written last: a variant that has it is not retrained or re-evaluated.
+- `table.md`, `table.json`: the table in the paper's layout (one row per variant), the paper's column labelled.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib.util
+import json
+import pathlib
+import shutil
+import sys
+import time
+
+from tqdm import tqdm
+
+from rgbnir_jax.cli import run_command
+from rgbnir_jax.cli.folder_lock import hold_folder
+from rgbnir_jax.experiments import ablations_variants as av
+
+STATE_FILE, RESULT_FILE = "ablation.json", "result.json"
+PROG = "python -m rgbnir_jax.experiments.ablations"
+
+
+def load_config(path: str | pathlib.Path = av.BASE_CONFIG):
+    """`get_config()` of the config file at `path` (as `train.py --config` reads it)."""
+    path = pathlib.Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"config: {path} does not exist")
+    spec = importlib.util.spec_from_file_location(f"ablation_config_{path.stem}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.get_config()
+
+
+def variant_config(variant: av.Variant, budget: av.Budget, base: str | pathlib.Path = av.BASE_CONFIG,
+                   progress: bool = True):
+    """The training config of `variant`: the base recipe, `budget`, then the variant's one change."""
+    c = load_config(base)
+    av.apply_budget(c, budget)
+    variant.apply(c)
+    c.progress = progress
+    return c
+
+
+def _settings(config) -> dict:
+    settings = json.loads(config.to_json_best_effort())
+    settings.pop("progress", None)  # does not change numbers
+    return settings
+
+
+def _differences(old, new, prefix="") -> list[str]:
+    if isinstance(old, dict) and isinstance(new, dict):
+        return [d for k in sorted(set(old) | set(new)) for d in _differences(old.get(k), new.get(k), f"{prefix}{k}.")]
+    return [] if old == new else [f"{prefix.rstrip('.')}: {old!r} -> {new!r}"]
+
+
+def prepare_out(out: pathlib.Path, state: dict, fresh: bool) -> None:
+    """Check `out/ablation.json` against `state` ({ablation, budget, variants: {name: config}}), then write it.
+
+    Raises ValueError (nothing changed) when `out` holds results made with other settings and not `fresh`.
+    """
+    path = out / STATE_FILE
+    if fresh:
+        for name in (json.loads(path.read_text()).get("variants", {}) if path.exists() else {}):
+            shutil.rmtree(out / name, ignore_errors=True)
+        for name in (STATE_FILE, "table.md", "table.json"):
+            (out / name).unlink(missing_ok=True)
+    recorded = {}
+    if path.exists():
+        old = json.loads(path.read_text())
+        diffs = _differences({k: old.get(k) for k in ("ablation", "budget")},
+                             {k: state[k] for k in ("ablation", "budget")})
+        recorded = old.get("variants", {})
+        for name in sorted(set(recorded) & set(state["variants"])):
+            diffs += _differences(recorded[name], state["variants"][name], f"{name}.")
+        if diffs:
+            shown = "; ".join(diffs[:3]) + (f"; and {len(diffs) - 3} more" if len(diffs) > 3 else "")
+            raise ValueError(f"out: {out} holds results made with other settings ({shown}); pass --fresh to "
+                             "start over, or another --out")
+    path.write_text(json.dumps({**state, "variants": {**recorded, **state["variants"]}}, indent=1))
+
+
+def _last_metrics(work: pathlib.Path) -> dict:
+    lines = (work / "metrics.jsonl").read_text().splitlines() if (work / "metrics.jsonl").exists() else []
+    return json.loads(lines[-1]) if lines else {}
+
+
+def run_variant(folder: pathlib.Path, variant: av.Variant, config, budget: av.Budget, *, progress: bool) -> dict:
+    """Train (or resume) and evaluate one variant in `folder`; returns and writes its `result.json`."""
+    from rgbnir_jax import load_feature_fusion_model
+    from rgbnir_jax.evaluation.methods import MethodRunner, select_methods
+    from rgbnir_jax.evaluation.report import aggregate
+    from rgbnir_jax.evaluation.runner import evaluate
+    from rgbnir_jax.evaluation.sequence import ProceduralSequence
+    from rgbnir_jax.training.extract import extract
+    from rgbnir_jax.training.loop import train
+
+    work, start = folder / "work", time.perf_counter()
+    if not (work / "checkpoints" / str(budget.steps)).is_dir():  # the final checkpoint: training is done
+        train(config, work)
+    model_path = extract(work, folder / "model.npz", overwrite=True)
+    model = load_feature_fusion_model(str(model_path))
+    sequence = ProceduralSequence(budget.eval_frames, budget.eval_size, seed=budget.eval_seed,
+                                  conditions=budget.eval_conditions)
+    runner = MethodRunner({"feature_fusion": model}, feature_fusion_iters=budget.eval_iters)
+    records = evaluate(sequence, runner, select_methods("feature-fusion"), folder / "eval",
+                       identity=sequence.describe(), progress=progress, say=lambda line: print(line, file=sys.stderr))
+    table = aggregate(records)
+    result = {"variant": variant.name, "describe": variant.describe,
+              "all": table["all"]["feature-fusion"],
+              "conditions": {c: t["feature-fusion"] for c, t in table.items() if c != "all"},
+              "train": {k: _last_metrics(work).get(k) for k in ("step", "loss", "epe")},
+              "seconds": round(time.perf_counter() - start, 1)}
+    (folder / RESULT_FILE).write_text(json.dumps(result, indent=1))
+    return result
+
+
+def _fmt(value, scale: float = 1.0, digits: int = 3) -> str:
+    return "-" if value is None or value != value else f"{value * scale:.{digits}f}"
+
+
+def table_rows(ablation: str, results: list[dict]) -> list[dict]:
+    """The table's rows: variant, its change, the paper's number ("-" where the notes have none), ours."""
+    rows = []
+    for r in results:
+        paper = av.PAPER[ablation].get(r["variant"])
+        rows.append({"variant": r["variant"], "changes": r["describe"], "paper": paper,
+                     "depth_rmse_m": r["all"].get("depth_rmse"), "epe_px": r["all"].get("disp_mae"),
+                     "bad3": None if r["all"].get("disp_lt3") is None else 1.0 - r["all"]["disp_lt3"],
+                     "epe_by_condition": {c: v.get("disp_mae") for c, v in r["conditions"].items()},
+                     "train_steps": r["train"].get("step"), "train_epe_px": r["train"].get("epe")})
+    return rows
+
+
+def write_table(out: pathlib.Path, ablation: str, budget: av.Budget, rows: list[dict]) -> str:
+    """Write `table.md` and `table.json`; returns the markdown."""
+    conditions = list(budget.eval_conditions)
+    lines = [f"# Ablation: {ablation}", "",
+             f"Ours: each variant trained {budget.steps} steps (batch {budget.batch}, crops {budget.crop[0]}x"
+             f"{budget.crop[1]}, {budget.train_iters} iterations) on procedural scenes from "
+             f"{av.BASE_CONFIG.relative_to(av.REPO)}, evaluated with {budget.eval_iters} iterations on "
+             f"{budget.eval_frames} held-out procedural scene(s) per condition ({budget.eval_size[0]}x"
+             f"{budget.eval_size[1]}, seed {budget.eval_seed}). The paper's column is its real test set "
+             "(reference-notes.md section 6); '-' where the notes give no number.", "",
+             f"| variant | changes | {av.PAPER_LABEL} | ours: depth RMSE (m) | ours: EPE (px) | ours: bad-3 (%) | "
+             f"ours: EPE {' / '.join(conditions)} (px) |",
+             "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        by = " / ".join(_fmt(r["epe_by_condition"].get(c), digits=2) for c in conditions)
+        lines.append(f"| {r['variant']} | {r['changes']} | {_fmt(r['paper'])} | {_fmt(r['depth_rmse_m'])} | "
+                     f"{_fmt(r['epe_px'])} | {_fmt(r['bad3'], 100, 1)} | {by} |")
+    text = "\n".join(lines) + "\n"
+    (out / "table.md").write_text(text)
+    (out / "table.json").write_text(json.dumps({"ablation": ablation, "budget": dataclasses.asdict(budget),
+                                                "paper_label": av.PAPER_LABEL, "rows": rows}, indent=1))
+    return text
+
+
+def run(ablation: str, out, *, quick: bool = False, names: list[str] | None = None, fresh: bool = False,
+        progress: bool = True, base: str | pathlib.Path = av.BASE_CONFIG) -> list[dict]:
+    """Run ablation `ablation` into `out` (module doc); returns the table's rows."""
+    known = av.variants(ablation)
+    budget = av.QUICK_BUDGET if quick else av.DEFAULT_BUDGET
+    wanted = names or (list(av.QUICK_VARIANTS[ablation]) if quick else [v.name for v in known])
+    unknown = [n for n in wanted if n not in {v.name for v in known}]
+    if unknown:
+        raise ValueError(f"variants: {unknown[0]!r} is not a variant of {ablation}; known: "
+                         f"{', '.join(v.name for v in known)}")
+    chosen = [v for v in known if v.name in wanted]
+    configs = {v.name: variant_config(v, budget, base, progress) for v in chosen}
+    out = pathlib.Path(out)
+    with hold_folder(out, "ablations"):
+        prepare_out(out, {"ablation": ablation, "budget": dataclasses.asdict(budget),
+                          "variants": {n: _settings(c) for n, c in configs.items()}}, fresh)
+        results = []
+        for v in tqdm(chosen, desc=ablation, unit="variant", disable=not progress, dynamic_ncols=True):
+            done = out / v.name / RESULT_FILE
+            if done.exists():
+                print(f"{v.name}: done earlier, {done} reused", file=sys.stderr)
+                results.append(json.loads(done.read_text()))
+                continue
+            results.append(run_variant(out / v.name, v, configs[v.name], budget, progress=progress))
+        rows = table_rows(ablation, results)
+        print(write_table(out, ablation, budget, rows))
+    return rows
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    p.add_argument("ablation", choices=av.ABLATIONS)
+    p.add_argument("--out", default=None, help="output folder (default out/ablations/<ablation>)")
+    p.add_argument("--quick", action="store_true", help="a smoke test: 2 variants, 2 steps, 32x48 crops")
+    p.add_argument("--variants", default="", help="comma-separated variant names (default: all; --quick: 2)")
+    p.add_argument("--config", default=str(av.BASE_CONFIG), help="the base recipe (default %(default)s)")
+    p.add_argument("--fresh", action="store_true", help="discard what an earlier run wrote into --out")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--debug", action="store_true", help="full tracebacks")
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    out = args.out or f"out/ablations/{args.ablation}"
+    names = [n.strip() for n in args.variants.split(",") if n.strip()] or None
+
+    def body() -> int:
+        run(args.ablation, out, quick=args.quick, names=names, fresh=args.fresh, progress=not args.no_progress,
+            base=args.config)
+        return 0
+    return run_command(PROG, body, debug=args.debug,
+                       interrupted=lambda: f"rerun the same command to resume into {out}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
