@@ -36,8 +36,11 @@ def test_default_run_end_to_end(tmp_path, capsys):
     assert "| SGBM / NIR |" in table and "dark-indoor" in table
     assert "| Fredembach & Suesstrunk 2008, V blend 0.5/0.5 (the paper's setting); OpenCV StereoSGBM" in table
     assert json.loads((out / "run.json").read_text())["settings"] == {"max_depth_m": 80.0, "learned_fusion": "pair"}
-    assert (out / "results.csv").read_text().startswith(
-        "metric,method,day,night,indoor,dark-indoor,all,paper (real test set),source (variant)")
+    assert (out / "results.csv").read_text().startswith(  # procedural: no paper column (issue 26 item 10)
+        "metric,method,day,night,indoor,dark-indoor,all,source (variant)")
+    assert "\ndepth_rule,\"maximum depth 80 m" in (out / "results.csv").read_text()
+    assert "- depth rule: maximum depth 80 m" in table and "paper's numbers are not shown" in table
+    assert "depth rule: maximum depth 80 m" in printed and "paper (released test set)" not in printed
     counts = json.loads((out / "counts.json").read_text())
     assert counts["frames_scored"] == 4 and "raft-rgb" in counts["skipped_methods"]
     for fusion in ("channel-sum", "hsv", "ycbcr", "adaptive", "bayesian"):
@@ -57,6 +60,25 @@ def test_missing_checkpoint_and_bad_data_are_clear_errors(tmp_path, capsys):
     assert "no method can run" in capsys.readouterr().err
     assert main(TINY + ["--out", str(tmp_path), "--max-depth", "-1"]) == 2
     assert "--max-depth must be a positive" in capsys.readouterr().err
+    assert main(TINY + ["--out", str(tmp_path), "--max-depth", "far"]) == 2
+    assert "--max-depth must be a positive number of metres or 'none'" in capsys.readouterr().err
+
+
+def test_no_depth_cap_is_recorded_stated_and_not_mixed_with_capped_results(tmp_path, capsys):
+    out = tmp_path / "eval"
+    assert main(TINY + ["--out", str(out), "--methods", "sgbm-rgb", "--no-figures", "--max-depth", "none"]) == 0
+    printed = capsys.readouterr().out
+    assert "depth rule: no depth cap (the paper's rule)" in printed
+    assert json.loads((out / "run.json").read_text())["settings"]["max_depth_m"] is None
+    md, counts = (out / "results.md").read_text(), json.loads((out / "counts.json").read_text())
+    assert "- depth rule: no depth cap" in md and counts["depth_rule"].startswith("no depth cap")
+    assert "left out of the errors" in md  # the failure table's unit under this rule
+    values = json.loads((out / "results.json").read_text())["all"]["sgbm-rgb"]
+    assert values["depth_failures"] == 0 and values["depth_points"] > 0  # SGBM's holes are filled
+    # the capped default into the same --out would mix incomparable records: refused, naming the setting
+    assert main(TINY + ["--out", str(out), "--methods", "sgbm-rgb", "--no-figures"]) == 2
+    assert "max_depth_m: None then, 80.0 now" in capsys.readouterr().err
+    assert cli.parse_max_depth("inf") is None and cli.parse_max_depth("40") == 40.0
 
 
 class _Unreadable(ProceduralSequence):

@@ -107,6 +107,42 @@ def test_failed_predictions_are_counted_and_scored_at_the_maximum_depth():
     assert pooled["depth_fail"] == pytest.approx(4 / 6)
 
 
+
+def test_capped_and_uncapped_rules_by_hand():
+    # fx B = 50 px m, offset 0.  Five LiDAR points, one prediction non-positive.
+    pred = np.array([[10.0, 4.0, 0.0, 0.5, 25.0]])
+    uvd = np.array([
+        [0, 0, 5.0],    # Z* = 10;  pred 10 -> Z = 5: error 5, ratio 2 (not < 1.25^3 = 1.95)
+        [1, 0, 5.0],    # Z* = 10;  pred 4 -> Z = 12.5: error 2.5, ratio 1.25 (not < 1.25)
+        [2, 0, 10.0],   # Z* = 5;   pred 0: no depth (a failure)
+        [3, 0, 0.5],    # Z* = 100; pred 0.5 -> Z = 100: error 0 (capped: left out, Z* >= 80)
+        [4, 0, 20.0],   # Z* = 2.5; pred 25 -> Z = 2: error 0.5, ratio 1.25
+    ])
+    capped = metrics.depth_stats(pred, uvd, 100.0, 0.5)  # 80 m: the failure scored at 80 -> error 75
+    assert (capped["n"], capped["n_fail"]) == (4, 1) and "n_points" not in capped
+    m = metrics.finish_depth(capped)
+    assert m["depth_mae"] == pytest.approx((5 + 2.5 + 75 + 0.5) / 4)
+    assert m["depth_rmse"] == pytest.approx(math.sqrt((25 + 6.25 + 75 ** 2 + 0.25) / 4))
+    assert (m["delta1"], m["delta2"], m["delta3"]) == pytest.approx((0.0, 0.5, 0.5))  # ratios 2, 1.25, 16, 1.25
+    assert (m["depth_fail"], m["depth_failures"], m["depth_points"]) == (0.25, 1, 4)
+    for no_cap in (None, math.inf):
+        free = metrics.depth_stats(pred, uvd, 100.0, 0.5, max_depth_m=no_cap)
+        assert (free["n"], free["n_fail"], free["n_points"]) == (4, 1, 5)
+        m = metrics.finish_depth(free)  # errors over 5, 2.5, 0, 0.5; the failure only counted
+        assert m["depth_mae"] == pytest.approx(8.0 / 4)
+        assert m["depth_rmse"] == pytest.approx(math.sqrt((25 + 6.25 + 0 + 0.25) / 4))
+        assert (m["delta1"], m["delta2"], m["delta3"]) == pytest.approx((0.25, 0.75, 0.75))  # 2, 1.25, 1, 1.25
+        assert (m["depth_fail"], m["depth_failures"], m["depth_points"]) == (0.2, 1, 5)
+    every_fail = metrics.finish_depth(metrics.depth_stats(np.zeros((1, 1)), np.array([[0, 0, 10.0]]), 100.0, 0.5,
+                                                          max_depth_m=None))
+    assert math.isnan(every_fail["depth_rmse"]) and every_fail["depth_fail"] == 1.0
+    assert metrics.depth_rule(None).startswith("no depth cap")
+    assert metrics.depth_rule(80.0).startswith("maximum depth 80 m")
+    with pytest.raises(ValueError, match="max_depth_m"):
+        metrics.depth_cap(float("nan"))
+    with pytest.raises(ValueError, match="max_depth_m"):
+        metrics.depth_cap("none")
+
 def test_pooling_equals_metrics_of_all_pixels():
     rng = np.random.default_rng(0)
     a, b = rng.uniform(1, 20, (2, 5, 7)), rng.uniform(1, 20, (2, 3, 7))

@@ -45,11 +45,16 @@ def test_external_baselines_are_listed_and_never_run():
 def test_tables_name_each_methods_source_and_variant():
     results = {"all": {"raft-adaptive": {"depth_rmse": 1.25}, "raft-learned": {"depth_rmse": 2.0}}}
     header, rows = report.table_rows(results, "depth_rmse")
-    assert header == ["method", "all", "paper (real test set)", "source (variant)"]
-    assert rows[0][:3] == ["RAFT-Stereo / Awad et al. adaptive fusion", "1.250", "-"]
-    assert rows[0][3].startswith("Awad et al. 2019, ColorPreserveFusion.m (RGB variant); RAFT-Stereo")
-    assert rows[1][2] == "7.567" and "stereo pair in one batch" in rows[1][3]
+    assert header == ["method", "all", "source (variant)"]  # no paper column unless on the released data
+    assert rows[0][:2] == ["RAFT-Stereo / Awad et al. adaptive fusion", "1.250"]
+    assert rows[0][2].startswith("Awad et al. 2019, ColorPreserveFusion.m (RGB variant); RAFT-Stereo")
+    assert "stereo pair in one batch" in rows[1][2]
+    header, rows = report.table_rows(results, "depth_rmse", paper=True)
+    assert header[-2:] == [report.PAPER_COLUMN, "source (variant)"]
+    rows = {r[0]: r for r in rows}
+    assert rows["RAFT-Stereo / Awad et al. adaptive fusion"][-2] == "7.830"
+    assert rows["RAFT-Stereo / learned image fusion"][-2] == "7.567"
     _, rows = report.table_rows(results, "depth_rmse", {"raft-learned": "per view"})
-    assert rows[1][3] == "per view"
+    assert rows[1][2] == "per view"
     header, rows = report.table_rows(results, "disp_mae", with_source=False)
     assert header == ["method", "all"] and rows[0] == ["RAFT-Stereo / Awad et al. adaptive fusion", "-"]

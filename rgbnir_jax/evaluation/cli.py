@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import pathlib
 import sys
 import time
@@ -15,7 +16,7 @@ from rgbnir_jax.data import FORMATS, open_dataset
 from . import checkpoints, figures, report
 from .export import FusedExporter
 from .methods import LEARNED_FUSION_MODES, METHODS, MethodRunner, select_methods
-from .metrics import DEFAULT_MAX_DEPTH_M
+from .metrics import DEFAULT_MAX_DEPTH_M, depth_rule
 from .runner import CURRENT, FRAMES_FILE, evaluate, read_records
 from .sequence import ProceduralSequence
 
@@ -65,10 +66,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-disparity", type=int, default=None,
                    help="SGBM search range, a multiple of 16 (default: a benchmark's own ndisp, else a quarter "
                    "of the width)")
-    p.add_argument("--max-depth", type=float, default=DEFAULT_MAX_DEPTH_M, metavar="M",
+    p.add_argument("--max-depth", default=f"{DEFAULT_MAX_DEPTH_M:g}", metavar="M|none",
                    help=f"depth metrics' maximum depth in metres: LiDAR points beyond it are left out, predictions "
-                   f"are clipped to it and failed ones scored at it (default {DEFAULT_MAX_DEPTH_M:g}, the KITTI / "
-                   "Eigen et al. cap as monodepth2's evaluate_depth.py uses it)")
+                   f"are clipped to it and failed ones (no valid depth) scored at it (default {DEFAULT_MAX_DEPTH_M:g}, "
+                   "the KITTI / Eigen et al. cap as monodepth2's evaluate_depth.py uses it, a convention); 'none' "
+                   "(or 'inf'): no cap, the paper's rule: every LiDAR point, failed predictions left out of the "
+                   "errors and reported apart (count and share)")
     p.add_argument("--learned-fusion", choices=LEARNED_FUSION_MODES, default="pair",
                    help="learned image fusion: 'pair' fuses left and right in one batch, as the release does (its "
                    "batch norms use that batch's statistics; default); 'view' fuses each view alone")
@@ -129,8 +132,7 @@ def _evaluate(args) -> int:
         needed = set().union(*(m.needs for m in methods)) if methods else set()
         models, load_reasons = checkpoints.load_models(found, needed)
         reasons.update(load_reasons)
-        if not args.max_depth > 0:
-            raise ValueError(f"--max-depth must be a positive number of metres, got {args.max_depth!r}")
+        max_depth_m = parse_max_depth(args.max_depth)
         runner = MethodRunner(models, raft_iters=args.iters, feature_fusion_iters=args.feature_fusion_iters,
                               max_disparity=args.max_disparity, learned_fusion=args.learned_fusion)
         dataset, identity = _open(args)
@@ -159,7 +161,9 @@ def _evaluate(args) -> int:
     exporter = FusedExporter(args.export_fused, runner) if args.export_fused else None
     try:
         records = evaluate(dataset, runner, runnable, args.out, identity=identity, fresh=args.fresh,
-                           progress=not args.no_progress, on_frame=exporter, max_depth_m=args.max_depth)
+                           progress=not args.no_progress, on_frame=exporter,
+                           max_depth_m=math.inf if max_depth_m is None else max_depth_m,
+                           settings={"max_depth_m": max_depth_m})  # None in run.json: no cap
     except ValueError as err:
         print(f"eval.py: error: {err}", file=sys.stderr)
         return 2
@@ -169,14 +173,16 @@ def _evaluate(args) -> int:
     counts = report.count_problems(records, len(dataset), skipped)
     demo = {n for n, p in found.items() if checkpoints.is_demo(p)}
     sources = {m.name: runner.source(m) + (checkpoints.DEMO_NOTE if m.needs & demo else "") for m in runnable}
-    paths = report.write_report(args.out, results, counts, title=identity, sources=sources)
+    paper = report.paper_comparison(dataset)
+    paths = report.write_report(args.out, results, counts, title=identity, sources=sources,
+                                max_depth_m=max_depth_m, paper=paper)
     if counts["frames_scored"] == 0:  # nothing to report: an error, not a table of "-"
         first = " ".join((counts["unreadable"] + counts["errors"] + ["no frame had ground truth to score"])[0].split())
         print(f"eval.py: error: no frame was scored ({counts['frames']} frames, {counts['unreadable_frames']} "
               f"unreadable, {counts['method_errors']} method errors; first: {first})", file=sys.stderr)
         return 1
     pngs = [] if args.no_figures else figures.write_figures(args.out, results)
-    _summary(results, counts, paths + pngs, exporter, time.perf_counter() - start)
+    _summary(results, counts, paths + pngs, exporter, time.perf_counter() - start, max_depth_m, paper[0])
     return 0
 
 
@@ -185,24 +191,47 @@ def _benchmark_name(dataset) -> str:
     return names.get(getattr(dataset, "benchmark", None) or "", "this Middlebury / ETH3D folder")
 
 
-def _summary(results, counts, paths, exporter, seconds: float) -> None:
+def parse_max_depth(text) -> float | None:
+    """`--max-depth`'s value: metres (a positive number), or None for 'none' / 'inf' (no cap); ValueError
+    naming `--max-depth` otherwise."""
+    word = str(text).strip().lower()
+    if word in ("none", "inf", "infinity", "off"):
+        return None
+    try:
+        value = float(word)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"--max-depth must be a positive number of metres or 'none' (no cap), got {text!r}")
+    return value
+
+
+def _summary(results, counts, paths, exporter, seconds: float, max_depth_m=DEFAULT_MAX_DEPTH_M,
+             paper: bool = False) -> None:
     overall = results.get("all", {}).values()
     if any(v.get("bench_epe") is not None for v in overall):  # an RGB benchmark: its own metrics
         rules = sorted({v["bench_rule"] for v in overall if v.get("bench_rule")})
         shown = [("bench_epe", ""), ("bench_bad", "; ".join(rules))]
     else:
         shown = [("depth_rmse" if any(v.get("depth_rmse") is not None for v in overall) else "disp_mae", "")]
+    if any(v.get("depth_points") for v in overall):
+        print(f"\ndepth rule: {depth_rule(max_depth_m)}")
+        if paper:
+            print(f"{report.PAPER_COLUMN}: {report.PAPER_SOURCE}, scored with no depth cap"
+                  + ("" if max_depth_m is None else " (--max-depth none applies that rule here)"))
     for metric, note in shown:
-        header, rows = report.table_rows(results, metric, with_source=False)
+        header, rows = report.table_rows(results, metric, with_source=False, paper=paper)
         title, unit, _ = report.TABLE_METRICS[metric]
         print(f"\n{title} ({note or unit}):")
         widths = [max(len(r[i]) for r in [header] + rows) for i in range(len(header))]
         for r in [header] + rows:
             print("  " + "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths))))
-    fails = {m: v.get("depth_fail") for m, v in results.get("all", {}).items() if v.get("depth_fail")}
+    fails = {m: v for m, v in results.get("all", {}).items() if v.get("depth_fail")}
     if fails:
-        print("depth failures (share of LiDAR points, scored at the maximum depth): "
-              + ", ".join(f"{m} {v:.3f}" for m, v in fails.items()))
+        what = "left out of the errors" if max_depth_m is None else "scored at the maximum depth"
+        print(f"depth failures (LiDAR points with no valid predicted depth, {what}): "
+              + ", ".join(f"{m} {v['depth_failures']} of {v['depth_points']} ({v['depth_fail']:.3f})"
+                          for m, v in fails.items()))
     print(f"frames: {counts['frames']} ({counts['frames_scored']} scored, {counts['unreadable_frames']} unreadable, "
           f"{counts['frames_without_lidar']} without LiDAR points, {counts['frames_without_dense_gt']} without "
           f"dense ground truth); method errors: {counts['method_errors']}")

@@ -15,13 +15,19 @@ Depth (metres) at LiDAR points:
 - True depth: the point's own Z when the points come as (M, 4) (u, v, d, Z).  The readers give (M, 3)
   (u, v, d) with `d = fx B / Z + offset` (`rgbnir_jax.data.lidar.project_lidar`), so Z is recovered by the
   exact inverse with the same fx, B and offset (up to the float32 rounding of the stored d, ~1e-7 relative).
-- Maximum depth (`DEFAULT_MAX_DEPTH_M` = 80 m unless given): points whose true depth is >= it are left out,
-  predicted depths are clipped to it, and a prediction with no valid depth (not finite, or d at or below the
-  offset) is scored at it and counted: `depth_fail` is the share of scored points where that happened.  80 m
-  and the clipping are the KITTI / Eigen et al. depth-evaluation convention as monodepth2's
-  `evaluate_depth.py` applies it (`MAX_DEPTH = 80`, predictions clipped to it): the reference notes record no
-  cap for the CVPR 2025 paper, and its release has no test-set evaluation script (its trainers log
-  validation losses only).  `python eval.py --max-depth M` sets another.
+- The depth rule (`depth_rule` names it in the tables):
+  - capped (`max_depth_m` a number; `DEFAULT_MAX_DEPTH_M` = 80 m unless given): points whose true depth is
+    >= it are left out, predicted depths are clipped to it, and a prediction with no valid depth (not finite,
+    or d at or below the offset) is scored at it and counted: `depth_fail` is the share of scored points where
+    that happened.  80 m and the clipping are the KITTI / Eigen et al. depth-evaluation convention as
+    monodepth2's `evaluate_depth.py` applies it (`MAX_DEPTH = 80`, predictions clipped to it): a convention,
+    not the paper's.  `python eval.py --max-depth M` sets another.
+  - no cap (`max_depth_m=None` or `math.inf`; `python eval.py --max-depth none`): the paper's rule as far as it
+    states one: it reports MAE, RMSE and delta at the LiDAR points with no depth cap and no failure rule
+    (issue 26 item 11; the release has no test-set evaluation script, its trainers log validation losses
+    only).  Every LiDAR point with a finite positive true depth counts; a failed prediction (no valid depth,
+    as above) has no depth to compare, so it is left out of MAE, RMSE and delta and reported apart:
+    `depth_failures` (count) and `depth_fail` (share of the LiDAR points).
 - MAE, RMSE, and delta_k = share of points with max(Z / Z*, Z* / Z) < 1.25^k (k = 1, 2, 3).
 """
 
@@ -36,11 +42,38 @@ DISPARITY_THRESHOLDS_PX = (1.0, 3.0, 5.0)
 DELTA_BASE = 1.25
 
 DISPARITY_KEYS = ("n", "sum_abs", "sum_sq", "n_lt1", "n_lt3", "n_lt5")
-DEPTH_KEYS = ("n", "sum_abs", "sum_sq", "n_d1", "n_d2", "n_d3", "n_fail")
-DEFAULT_MAX_DEPTH_M = 80.0  # KITTI / Eigen et al. cap, monodepth2 evaluate_depth.py (module doc)
+DEPTH_KEYS = ("n", "sum_abs", "sum_sq", "n_d1", "n_d2", "n_d3", "n_fail", "n_points")  # n_points: no cap only
+DEFAULT_MAX_DEPTH_M = 80.0  # KITTI / Eigen et al. cap, monodepth2 evaluate_depth.py (module doc); a convention
 
 DISPARITY_METRICS = ("disp_mae", "disp_rmse", "disp_lt1", "disp_lt3", "disp_lt5")
-DEPTH_METRICS = ("depth_mae", "depth_rmse", "delta1", "delta2", "delta3", "depth_fail")
+DEPTH_METRICS = ("depth_mae", "depth_rmse", "delta1", "delta2", "delta3", "depth_fail", "depth_failures",
+                 "depth_points")
+
+
+def depth_cap(max_depth_m) -> float | None:
+    """The maximum depth in metres, or None for no cap (`max_depth_m` None or +inf); ValueError naming
+    `max_depth_m` for anything else that is not a positive finite number of metres."""
+    if max_depth_m is None:
+        return None
+    if isinstance(max_depth_m, bool) or not isinstance(max_depth_m, (int, float, np.integer, np.floating)):
+        raise ValueError(f"max_depth_m must be a positive number of metres or None (no cap), got {max_depth_m!r}")
+    if max_depth_m == math.inf:
+        return None
+    if not (math.isfinite(max_depth_m) and max_depth_m > 0):
+        raise ValueError(f"max_depth_m must be a positive number of metres or None (no cap), got {max_depth_m!r}")
+    return float(max_depth_m)
+
+
+def depth_rule(max_depth_m) -> str:
+    """One line naming the depth metrics' rule for `max_depth_m` (metres, or None / inf: no cap), for the
+    tables (module doc)."""
+    cap = depth_cap(max_depth_m)
+    failure = "no valid depth: disparity at or below the principal-point offset, or not finite"
+    if cap is None:
+        return ("no depth cap (the paper's rule): every LiDAR point scored; failed predictions (" + failure +
+                ") left out of MAE, RMSE and delta and reported apart (depth_failures, depth_fail)")
+    return (f"maximum depth {cap:g} m (the KITTI / Eigen et al. convention, monodepth2): LiDAR points at or "
+            f"beyond it left out, predictions clipped to it, failed predictions ({failure}) scored at {cap:g} m")
 
 
 def _map(x, name: str) -> np.ndarray:
@@ -148,7 +181,7 @@ def _lidar(points) -> np.ndarray:
 
 
 def depth_stats(pred, lidar_uvd, fx: float, baseline_m: float, *, offset_px: float = 0.0,
-                max_depth_m: float = DEFAULT_MAX_DEPTH_M) -> dict:
+                max_depth_m: float | None = DEFAULT_MAX_DEPTH_M) -> dict:
     """Additive statistics of the depth error at the LiDAR points of one frame (see the module doc).
 
     Args:
@@ -159,30 +192,37 @@ def depth_stats(pred, lidar_uvd, fx: float, baseline_m: float, *, offset_px: flo
       fx: focal length, pixels; baseline_m: stereo baseline, metres; offset_px: `cx_left - cx_right`, pixels
         (`principal_point_offset(calibration)`).
       max_depth_m: the evaluation's maximum depth, metres: points with true depth >= it are left out, predicted
-        depths are clipped to it, and a failed prediction is scored at it.
+        depths are clipped to it, and a failed prediction is scored at it.  None or `math.inf`: no cap, and a
+        failed prediction is left out of the errors and only counted (module doc).
     Returns:
-      dict with `n` (scored points), `sum_abs` (m), `sum_sq` (m^2), `n_d1`, `n_d2`, `n_d3` (points within
-      1.25^k), `n_fail` (points where the prediction gives no depth: not finite or d <= offset).
+      dict with `n` (points in the errors: every point considered when capped, those with a valid prediction
+      without a cap), `n_points` (without a cap only: the points considered, inside the image with a finite
+      positive true depth), `sum_abs` (m), `sum_sq` (m^2), `n_d1`, `n_d2`, `n_d3` (points within 1.25^k), `n_fail` (points
+      where the prediction gives no depth: not finite or d <= offset).
     """
-    if not (isinstance(max_depth_m, (int, float)) and math.isfinite(max_depth_m) and max_depth_m > 0):
-        raise ValueError(f"max_depth_m must be a positive number of metres, got {max_depth_m!r}")
+    cap = depth_cap(max_depth_m)
     pts = _lidar(lidar_uvd)
     values, inside = sample_at_points(pred, pts[:, :2])
     if pts.shape[1] == 4:
         z_true = np.where(np.isfinite(pts[:, 3]) & (pts[:, 3] > 0), pts[:, 3], np.nan)
     else:
         z_true = depth_from_disparity(pts[:, 2], fx, baseline_m, offset_px)
-    keep = inside & np.isfinite(z_true) & (z_true < max_depth_m)
+    keep = inside & np.isfinite(z_true) & (z_true < (math.inf if cap is None else cap))
     z_true = z_true[keep]
     z_pred = depth_from_disparity(values[keep], fx, baseline_m, offset_px)
     failed = ~np.isfinite(z_pred)
-    z_pred = np.where(failed, max_depth_m, np.minimum(z_pred, max_depth_m))
+    if cap is None:  # no depth to compare: counted apart, not scored
+        z_pred, z_true = z_pred[~failed], z_true[~failed]
+    else:
+        z_pred = np.where(failed, cap, np.minimum(z_pred, cap))
     err = np.abs(z_pred - z_true)
     ratio = np.maximum(z_pred / z_true, z_true / z_pred)
     out = {"n": int(err.size), "sum_abs": float(err.sum()), "sum_sq": float(np.square(err).sum())}
     for k in (1, 2, 3):
         out[f"n_d{k}"] = int(np.count_nonzero(ratio < DELTA_BASE ** k))
     out["n_fail"] = int(np.count_nonzero(failed))
+    if cap is None:  # capped, every point is scored (n_points == n): left out, so records of either age pool
+        out["n_points"] = int(keep.sum())
     return out
 
 
@@ -205,14 +245,21 @@ def finish_disparity(stats: Mapping) -> dict:
 
 
 def finish_depth(stats: Mapping) -> dict:
-    """`depth_mae`, `depth_rmse` (m), `delta1/2/3` and `depth_fail` (shares in 0..1) from (pooled)
-    `depth_stats`; NaN if n = 0."""
+    """`depth_mae`, `depth_rmse` (m), `delta1/2/3` (shares in 0..1) over the scored points, `depth_fail` (share
+    of the LiDAR points whose prediction had no depth), `depth_failures` and `depth_points` (counts) from
+    (pooled) `depth_stats`; errors NaN where no point was scored, everything NaN where there was no point.
+    Statistics without `n_points` (the capped rule) count every point as scored."""
     n = stats.get("n", 0)
-    if n == 0:
+    points = stats.get("n_points", n)
+    if points == 0:
         return {name: math.nan for name in DEPTH_METRICS}
-    return {"depth_mae": stats["sum_abs"] / n, "depth_rmse": math.sqrt(stats["sum_sq"] / n),
-            "delta1": stats["n_d1"] / n, "delta2": stats["n_d2"] / n, "delta3": stats["n_d3"] / n,
-            "depth_fail": stats.get("n_fail", 0) / n}
+    out = {name: math.nan for name in DEPTH_METRICS}
+    if n:
+        out.update({"depth_mae": stats["sum_abs"] / n, "depth_rmse": math.sqrt(stats["sum_sq"] / n),
+                    "delta1": stats["n_d1"] / n, "delta2": stats["n_d2"] / n, "delta3": stats["n_d3"] / n})
+    out.update({"depth_fail": stats.get("n_fail", 0) / points, "depth_failures": stats.get("n_fail", 0),
+                "depth_points": points})
+    return out
 
 
 def disparity_metrics(pred, gt, valid=None, max_disparity: float | None = None) -> dict:
@@ -221,7 +268,7 @@ def disparity_metrics(pred, gt, valid=None, max_disparity: float | None = None) 
 
 
 def depth_metrics(pred, lidar_uvd, fx: float, baseline_m: float, *, offset_px: float = 0.0,
-                  max_depth_m: float = DEFAULT_MAX_DEPTH_M) -> dict:
+                  max_depth_m: float | None = DEFAULT_MAX_DEPTH_M) -> dict:
     """One frame's depth metrics at LiDAR points (see `depth_stats`, `finish_depth`)."""
     return finish_depth(depth_stats(pred, lidar_uvd, fx, baseline_m, offset_px=offset_px,
                                     max_depth_m=max_depth_m))

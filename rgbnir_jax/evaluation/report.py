@@ -12,8 +12,16 @@ Undefined values (no ground truth of that kind) are `null`.  Counts of what coul
 Tables: one per metric, a row per method (the paper's order: RAFT-Stereo on RGB, NIR, the fusions, feature
 fusion, then the SGBM rows), a column per condition and `all`, and a last column naming the method's source
 (the paper or the original code) and the variant used, e.g. "Awad et al. 2019, ColorPreserveFusion.m (RGB
-variant)".  The depth-RMSE table also shows the paper's published number on its real test set (reference
-notes, section 6) for the methods it reports.
+variant)".
+
+The paper's numbers (`PAPER_TABLE_1`) stand beside the project's only where they measure the same thing: on
+the released real test data (`paper_comparison`: the released layout read by `rgbnir_jax.data.released`, real
+captures of the authors' rig).  Next to procedural, SceneFlow, benchmark (Middlebury, ETH3D, KITTI),
+rendered or this project's captured sequences the column is left out and the report says why.  With the column
+on, every method the paper reports gets a row, run here or not (the external baselines are never run).
+
+Every written and printed depth table states the depth rule it was computed with (`metrics.depth_rule`: the
+80 m cap, another cap, or no cap with failures reported apart).
 """
 
 from __future__ import annotations
@@ -42,8 +50,61 @@ TABLE_METRICS = {  # name: (title, unit, digits)
     "disp_lt1": ("Disparity error < 1 px", "share, higher is better", 3),
     "disp_lt3": ("Disparity error < 3 px", "share", 3), "disp_lt5": ("Disparity error < 5 px", "share", 3),
 }
-PAPER_DEPTH_RMSE_M = {"raft-rgb": 8.943, "raft-nir": 9.646, "raft-hsv": 7.692, "raft-learned": 7.567,
-                      "dpsnet": 7.633, "feature-fusion": 6.747}
+# The paper's Table 1: the released real test set, all lighting conditions together, {method: {metric: value}}
+# (depth RMSE in metres).  Sources: reference notes section 6 (RAFT-Stereo on RGB, NIR, HSV fusion, learned image
+# fusion, DPSNet, feature fusion = "Ours", the supplement's ETH3D-start row of its encoder ablation); issue 26 item
+# 10 (YCbCr 8.528, Bayesian 9.516, Awad et al. adaptive 7.830, read from the paper).  `PAPER_NOT_RECORDED`
+# names what the paper has and these sources do not give; add a value here, with its source, when one is read.
+PAPER_TABLE_1: dict[str, dict[str, float]] = {
+    "raft-rgb": {"depth_rmse": 8.943}, "raft-nir": {"depth_rmse": 9.646}, "raft-hsv": {"depth_rmse": 7.692},
+    "raft-ycbcr": {"depth_rmse": 8.528}, "raft-adaptive": {"depth_rmse": 7.830},
+    "raft-bayesian": {"depth_rmse": 9.516}, "raft-learned": {"depth_rmse": 7.567},
+    "dpsnet": {"depth_rmse": 7.633}, "feature-fusion": {"depth_rmse": 6.747},
+}
+PAPER_SOURCE = ("Kim & Baek, CVPR 2025, Table 1 (released real test set, all conditions; reference notes "
+                "section 6, issue 26 item 10)")
+PAPER_NOT_RECORDED = ("the paper's MAE and delta columns, its DarkVision, VGG-19 fusion, CS-Stereo and CSPD rows "
+                      "and the supplement's per-condition (day / night) tables are not in the reference notes, "
+                      "so not shown")
+PAPER_COLUMN = "paper (released test set)"
+PAPER_DEPTH_RMSE_M = {m: v["depth_rmse"] for m, v in PAPER_TABLE_1.items() if "depth_rmse" in v}
+
+
+def paper_comparison(dataset) -> tuple[bool, str]:
+    """(whether the paper's numbers belong beside results on `dataset`, why): one phrase for the report.
+
+    True only for the released layout holding real captures of the authors' rig: a `ReleasedDataset`
+    (possibly behind a wrapper with a `.dataset` attribute, such as eval.py's first-N-frames view) whose HDF5
+    files carry no `calibration/lidar_to_left` (written by this project's captures, `acquisition/`) and whose
+    frames have no `disparity/gt` (the rendered synthetic data).  The paper's test split itself is not marked in
+    the files: released training sequences would pass too.
+    """
+    from rgbnir_jax.data.released import ReleasedDataset  # h5py, only for the released layout
+
+    count = len(dataset)
+    while not isinstance(dataset, ReleasedDataset) and hasattr(dataset, "dataset"):
+        dataset = dataset.dataset
+    if not isinstance(dataset, ReleasedDataset):
+        kind = getattr(dataset, "benchmark", None) or type(dataset).__name__
+        return False, f"not the released real data ({kind}): the paper's numbers are for its real test set"
+    import h5py
+
+    frames = dataset.frames[:count]
+    by_file: dict = {}
+    for _, fid, h5_path in frames:
+        by_file.setdefault(h5_path, []).append(fid)
+    for h5_path, fids in by_file.items():
+        try:
+            with h5py.File(h5_path, "r") as f:
+                if "lidar_to_left" in f["calibration"].attrs:
+                    return False, (f"a capture of this project's rig ({h5_path} has calibration/lidar_to_left), "
+                                   "not the released real data the paper's numbers are for")
+                if any(f"frame/{fid}/disparity/gt" in f for fid in fids):
+                    return False, (f"rendered synthetic frames ({h5_path} has disparity/gt), not the released "
+                                   "real data the paper's numbers are for")
+        except (OSError, KeyError, RuntimeError) as err:  # a damaged file: the comparison is not made
+            return False, f"{h5_path} could not be checked ({type(err).__name__}: {err})"
+    return True, "the released real data (the released layout, real captures of the authors' rig)"
 
 
 def _clean(value):
@@ -123,21 +184,32 @@ def method_source(method: str, sources: dict[str, str] | None = None) -> str:
     return METHODS[method].source if method in METHODS else ""
 
 
-def table_rows(results: dict, metric: str, sources: dict[str, str] | None = None, *, with_source: bool = True
-               ) -> tuple[list[str], list[list[str]]]:
-    """Header and rows of one metric's table: method label, one cell per condition, the paper's number (depth
-    RMSE), and (`with_source`) the method's source and variant (`method_source`)."""
+def has_paper_column(metric: str) -> bool:
+    """Whether the paper reports `metric` for some method (`PAPER_TABLE_1`)."""
+    return any(metric in values for values in PAPER_TABLE_1.values())
+
+
+def table_rows(results: dict, metric: str, sources: dict[str, str] | None = None, *, with_source: bool = True,
+               paper: bool = False) -> tuple[list[str], list[list[str]]]:
+    """Header and rows of one metric's table: method label, one cell per condition, (`paper`, where the paper
+    reports `metric`) the paper's number with a row for each method it reports (`PAPER_TABLE_1`), and
+    (`with_source`) the method's source and variant (`method_source`).  `paper`: only for results on the
+    released real data (`paper_comparison`)."""
     conditions = list(results)
-    methods = [m for m in METHODS if any(m in results[c] for c in conditions)]
-    methods += sorted({m for c in conditions for m in results[c]} - set(methods))
+    paper = paper and has_paper_column(metric)
+    present = {m for c in conditions for m in results[c]}
+    if paper:
+        present |= {m for m, values in PAPER_TABLE_1.items() if metric in values}
+    methods = [m for m in METHODS if m in present]
+    methods += sorted(present - set(methods))
     digits = TABLE_METRICS[metric][2]
-    header = ["method"] + conditions + (["paper (real test set)"] if metric == "depth_rmse" else [])
+    header = ["method"] + conditions + ([PAPER_COLUMN] if paper else [])
     rows = []
     for m in methods:
         row = [METHODS[m].label if m in METHODS else m]
         row += [_fmt(results[c].get(m, {}).get(metric), digits) for c in conditions]
-        if metric == "depth_rmse":
-            row.append(_fmt(PAPER_DEPTH_RMSE_M.get(m), 3))
+        if paper:
+            row.append(_fmt(PAPER_TABLE_1.get(m, {}).get(metric), digits))
         if with_source:
             row.append(method_source(m, sources))
         rows.append(row)
@@ -146,29 +218,56 @@ def table_rows(results: dict, metric: str, sources: dict[str, str] | None = None
     return header, rows
 
 
-def write_report(out, results: dict, counts: dict, *, title: str, sources: dict[str, str] | None = None
+def metric_unit(metric: str, max_depth_m=metrics.DEFAULT_MAX_DEPTH_M) -> str:
+    """The unit text of `metric`'s table; the failure rate's says what happened to the failures under the rule
+    of `max_depth_m` (metres, or None: no cap)."""
+    unit = TABLE_METRICS[metric][1]
+    if metric == "depth_fail" and metrics.depth_cap(max_depth_m) is None:
+        unit = "share of LiDAR points with no valid predicted depth, left out of the errors; lower is better"
+    return unit
+
+
+def write_report(out, results: dict, counts: dict, *, title: str, sources: dict[str, str] | None = None,
+                 max_depth_m=metrics.DEFAULT_MAX_DEPTH_M, paper: tuple[bool, str] | None = None
                  ) -> list[pathlib.Path]:
     """Write results.json, counts.json, results.md and results.csv under `out`; returns their paths.
 
     `sources`: {method: source text} overriding the registry's (e.g. `MethodRunner.source`, which names the
-    learned fusion's batching).
+    learned fusion's batching).  `max_depth_m`: the depth rule the results were computed with (metres, or
+    None: no cap), stated under the title, in `counts.json` (`depth_rule`) and as the CSV's `depth_rule` row.
+    `paper`: `paper_comparison(dataset)`; the paper's column is shown only when it says True (default: not
+    shown, no reason given).
     """
     out = pathlib.Path(out)
+    show_paper, paper_why = paper or (False, "")
+    rule = metrics.depth_rule(max_depth_m)
+    counts = {**counts, "depth_rule": rule, "paper_column": show_paper, "paper_column_why": paper_why}
     paths = [out / "results.json", out / "counts.json", out / "results.md", out / "results.csv"]
     paths[0].write_text(json.dumps(results, indent=1))
     paths[1].write_text(json.dumps(counts, indent=1))
-    lines = [f"# Evaluation: {title}", ""]
+    lines = [f"# Evaluation: {title}", "", f"- depth rule: {rule}"]
+    if show_paper:
+        lines += [f"- the paper's numbers ({PAPER_COLUMN}): {PAPER_SOURCE}; {PAPER_NOT_RECORDED}"
+                  + ("" if metrics.depth_cap(max_depth_m) is None else
+                     "; the paper scores with no depth cap (eval.py --max-depth none applies its rule)")]
+    elif paper_why:
+        lines += [f"- the paper's numbers are not shown: {paper_why}"]
+    lines += [""]
+    depth_shown = False
     with open(paths[3], "w", newline="") as f:
         writer = csv.writer(f)
-        for metric, (name, unit, _) in TABLE_METRICS.items():
-            header, rows = table_rows(results, metric, sources)
+        for metric, (name, _, _) in TABLE_METRICS.items():
+            header, rows = table_rows(results, metric, sources, paper=show_paper)
             if not rows or all(set(r[1:len(results) + 1]) == {"-"} for r in rows):
                 continue
-            lines += [f"## {name} ({unit})", "", "| " + " | ".join(header) + " |",
+            depth_shown |= metric in metrics.DEPTH_METRICS
+            lines += [f"## {name} ({metric_unit(metric, max_depth_m)})", "", "| " + " | ".join(header) + " |",
                       "|" + "|".join(["---"] + ["---:"] * (len(header) - 2) + ["---"]) + "|"]
             lines += ["| " + " | ".join(r) + " |" for r in rows] + [""]
             writer.writerow(["metric"] + header)
             writer.writerows([[metric] + r for r in rows])
+        if depth_shown:
+            writer.writerow(["depth_rule", rule])
     lines += ["## Counts", "", f"- frames: {counts['frames']}, run: {counts['frames_run']}, scored: "
               f"{counts['frames_scored']}, unreadable: {counts['unreadable_frames']}",
               f"- frames without LiDAR points (no depth metrics): {counts['frames_without_lidar']}",
