@@ -53,8 +53,9 @@ def _cameras_txt(frame: dict) -> str:
 
 
 def _data_yaml(folder: pathlib.Path) -> str:
-    return (f"# YOLO dataset of the {folder.name} fused images (add labels/left/*.txt and class names)\n"
-            f"path: {folder.resolve()}\ntrain: images/left\nval: images/left\nnames: {{}}\n")
+    # ultralytics' check_det_dataset refuses a 0-class dataset, so one placeholder class is named
+    return (f"# YOLO dataset of the {folder.name} fused images (add labels/left/*.txt and their class names)\n"
+            f"path: {folder.resolve()}\ntrain: images/left\nval: images/left\nnames:\n  0: object\n")
 
 
 class FusedExporter:
