@@ -19,7 +19,7 @@ PACKAGES = ("rgbnir_jax", "acquisition", "benchmarks")
 # for two LiDAR functions), hardware drivers, and the authors' release (a user's clone, imported by the
 # training benchmark from RGBNIR_RELEASE_SRC)
 DEFERRED_OK = ("torch", "harvesters", "genicam", "ouster", "jax2onnx", "onnx", "matplotlib", "orbax", "termios", "tty",
-               "tensorboardX", "scipy.spatial", "acquisition.drivers", "acquisition.interactive",
+               "tensorboardX", "scipy.spatial", "pycolmap", "acquisition.drivers", "acquisition.interactive",
                "net.feature_fusion")
 
 
