@@ -3,11 +3,18 @@ trains it (`train_model/ddp_raft_alter.py` of divisonofficer/Pixel_aligned_RGB_N
 silent.  Start from a RAFT-Stereo checkpoint (required: the frozen parts must be pretrained).
 
     python train.py --config configs/feature_fusion.py --workdir out/feature_fusion \
-        --config.init_checkpoint=checkpoints/raftstereo-sceneflow.pth --config.data.train.root=data/sceneflow \
+        --config.init_checkpoint=checkpoints/raftstereo-eth3d.pth --config.data.train.root=data/sceneflow \
         --config.data.mixed[0].root=data/sceneflow --config.data.mixed[1].root=data/real
     # the release's data: --config=configs/feature_fusion.py:release_mix,release_crop (see data below)
 
 Every choice and its source:
+- start `init_checkpoint = checkpoints/raftstereo-eth3d.pth`, RAFT-Stereo's ETH3D model (princeton-vl/RAFT-Stereo's
+  released weights): the paper's final model starts there; in its supplement's ablation of the pretrained
+  encoder the ETH3D row, 6.747 m depth RMSE, is the main table's "Ours" (issue 26 item 6; reference notes
+  section 6).  Option: `raftstereo-sceneflow.pth` (SceneFlow only) or `-middlebury.pth`, as
+  `--config.init_checkpoint=...`.  The release names no start (ddp_raft_alter.py resumes its own
+  `checkpoints/latest_ConcatAlterFnetShared.pth`).  Left empty here and given on the command line, as the
+  weights are a download: a config that freezes pretrained parts refuses to start without them.
 - fusion bAFF, schedule (fusion, nir): the paper (Sec. 4.2; the release's `alter_option="Nir"`).
 - frozen: the feature encoder `fnet`, the update block, and every batch norm's scale and bias (the context
   network's and the fusion's): the release's `freeze_backbone = ["Extractor", "BatchNorm", "Updater"]` with
@@ -18,6 +25,18 @@ Every choice and its source:
 - 7 iterations per volume (14 GRU updates) in training: the release's `self.model(..., iters=7)`.
 - batch 12, mixed precision: the release (`args.batch_size = 12`, `args.mixed_precision = True`; bfloat16
   here, with float32 parameters and losses, where bfloat16 is faster: `compute_dtype = "auto"`).
+- the fusion's batch-norm statistics (`feature_fusion.fusion_stats = "batch"`; its BNs keep no running
+  statistics: every call normalises with the batch it sees, reference notes section 2): here over the whole
+  global batch of 12 frames, left and right views together (24 feature maps), however many devices share it
+  (the step is one jit over a batch sharded on the "data" axis).  The release's are per GPU:
+  `ddp_raft_alter.py` sets `args.batch_size = 12` (overriding arguments.py's default 4, the "4 per GPU" of
+  issue 26 item 12) for each DDP process's `DataLoader(batch_size=12, sampler=DistributedSampler(...))`, and
+  nothing converts a BN to SyncBatchNorm (the name appears only in isinstance checks of net/fusion.py and
+  net/extractor.py), so each GPU normalises over its own 12 frames (24 maps): the same count as here.  What
+  differs is the step: the release averages gradients over 12 x (GPU count) frames, and neither the paper nor
+  the release says how many GPUs.  `--config.batch_size=12*G` matches a G-GPU step but then normalises over
+  12*G frames; statistics per device, the release's rule for that case, are not implemented (a documented
+  difference: it would need the fusion to run under shard_map).
 - gamma 0.9, weights 0.9^(n - i - 1) over the 14 updates (`loss.weighting = "paper"`): the paper's sequence loss
   (Sec. 4) and the release's `loss_function.py`, not RAFT-Stereo's adjusted gamma^(15 / (n - 1)).
 - crop (540, 720) at random (`data.crop_mode = "random"`), the real frames whole: the release trains on whole

@@ -3,9 +3,14 @@ r"""The paper's learned image fusion (HSVNet) trained as the paper says, and as 
 and NIR of SceneFlow frames; its photometric loss is to the original RGB they were rendered from.
 
     python train.py --config configs/image_fusion.py --workdir out/image_fusion \
-        --config.image_fusion.stereo_checkpoint=checkpoints/raftstereo-sceneflow.pth --config.data.train.root=data/sceneflow
+        --config.image_fusion.stereo_checkpoint=checkpoints/raftstereo-middlebury.pth --config.data.train.root=data/sceneflow
 
 Every choice and its source:
+- the frozen RAFT-Stereo `image_fusion.stereo_checkpoint = checkpoints/raftstereo-middlebury.pth`: the release
+  (ddp_hsv_color.py loads `models/raftstereo-middlebury.pth` as HSVNet's `raft_stereo`; the paper names no
+  checkpoint), the network the released image fusion was trained to feed.  `raftstereo-eth3d.pth` (the
+  feature-fusion recipe's start, the paper's) or `-sceneflow.pth` are options.  Left empty here and given on the
+  command line, as a download.
 - start `image_fusion.start = "raft_fnet"`: HSVNet's encoder from RAFT-Stereo's pretrained feature encoder,
   the paper (Sec. 4.1); its 16 convolutions (`encoder.*` <- `fnet.*`, weights and biases) come from the fnet
   of `init_checkpoint`, or when that is empty of `stereo_checkpoint` (the frozen RAFT-Stereo itself), the

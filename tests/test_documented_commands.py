@@ -46,6 +46,7 @@ HARDWARE = ("--genicam-cti",)  # needs the rig's cameras and LiDAR
 
 DOWNLOADS = {  # a released file -> its stand-in in the workspace
     "checkpoints/raftstereo-middlebury.pth": "checkpoints/demo/raft_stereo.npz",
+    "checkpoints/raftstereo-eth3d.pth": "checkpoints/demo/raft_stereo.npz",
     "checkpoints/raftstereo-sceneflow.pth": "checkpoints/demo/raft_stereo.npz",
     "raftstereo-sceneflow.pth": "checkpoints/demo/raft_stereo.npz",
     "checkpoints/model_feature_fusion.pth": "checkpoints/demo/feature_fusion.npz",
