@@ -197,8 +197,8 @@ def depth_stats(pred, lidar_uvd, fx: float, baseline_m: float, *, offset_px: flo
     Returns:
       dict with `n` (points in the errors: every point considered when capped, those with a valid prediction
       without a cap), `n_points` (without a cap only: the points considered, inside the image with a finite
-      positive true depth), `sum_abs` (m), `sum_sq` (m^2), `n_d1`, `n_d2`, `n_d3` (points within 1.25^k), `n_fail` (points
-      where the prediction gives no depth: not finite or d <= offset).
+      positive true depth), `sum_abs` (m), `sum_sq` (m^2), `n_d1`, `n_d2`, `n_d3` (points within 1.25^k),
+      `n_fail` (points where the prediction gives no depth: not finite or d <= offset).
     """
     cap = depth_cap(max_depth_m)
     pts = _lidar(lidar_uvd)

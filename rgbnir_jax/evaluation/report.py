@@ -2,8 +2,8 @@
 
 `results.json` is `{condition: {method: {metric: value}}}`: conditions are the lighting groups present (in
 the order day, night, indoor, dark-indoor, then others) and `all`; metrics are those of `metrics.py` pooled
-over the condition's frames (`depth_fail`: the share of LiDAR points where the prediction gave no valid depth),
-plus, on the RGB benchmarks, their own `bench_epe` / `bench_bad` (non-occluded pixels) and `bench_epe_all` /
+over the condition's frames (`depth_fail`: the share of LiDAR points where the prediction gave no valid depth;
+`depth_failures`, `depth_points`: the counts), plus, on the RGB benchmarks, their own `bench_epe` / `bench_bad` (non-occluded pixels) and `bench_epe_all` /
 `bench_bad_all` (every valid pixel) with `bench_rule` naming the bad-pixel test (`benchmark_metrics.py`),
 plus `frames` (frames run) and, for SGBM, `density` (mean share of pixels it estimated before hole filling).
 Undefined values (no ground truth of that kind) are `null`.  Counts of what could not be scored go to
@@ -45,6 +45,8 @@ TABLE_METRICS = {  # name: (title, unit, digits)
     "delta3": ("delta < 1.25^3", "share", 3),
     "depth_fail": ("Depth failure rate", "share of LiDAR points with no valid predicted depth, scored at the "
                    "maximum depth; lower is better", 3),
+    "depth_failures": ("Depth failures", "LiDAR points with no valid predicted depth, of `depth_points` in "
+                       "results.json", 0),
     "disp_mae": ("Disparity MAE", "px, lower is better", 3),
     "disp_rmse": ("Disparity RMSE", "px, lower is better", 3),
     "disp_lt1": ("Disparity error < 1 px", "share, higher is better", 3),
