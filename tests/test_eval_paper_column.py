@@ -10,8 +10,8 @@ import json
 import numpy as np
 import pytest
 
-from rgbnir_jax.data import layout, lidar
-from rgbnir_jax.evaluation import report
+from rgbnir_jax.data import layout, lidar, open_dataset
+from rgbnir_jax.evaluation import cli, report
 from rgbnir_jax.evaluation.cli import main
 from rgbnir_jax.evaluation.sequence import ProceduralSequence
 
@@ -71,6 +71,8 @@ def test_released_real_data_gets_the_papers_table_1(tmp_path, capsys):
     assert report.PAPER_COLUMN not in mae  # the reference notes give the paper's RMSE only
     csv_text = (out / "results.csv").read_text()
     assert f"depth_rmse,RAFT-Stereo / YCbCr fusion,-,-,-,8.528," in csv_text
+    first = cli._FirstFrames(open_dataset(seq), 1)  # eval.py --max-frames: the wrapper is looked through
+    assert report.paper_comparison(first)[0] is True
 
 
 @pytest.mark.parametrize("kind, why", [("capture", "calibration/lidar_to_left"), ("synthetic", "disparity/gt")])
