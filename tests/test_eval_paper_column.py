@@ -19,7 +19,8 @@ H, W, FX, BASELINE_M = 48, 64, 60.0, 0.133
 FLAGS = ["--no-progress", "--checkpoints", "/nonexistent", "--no-demo", "--no-figures", "--methods", "sgbm-rgb"]
 
 
-def _sequence(root, *, capture: bool = False, synthetic: bool = False, frames: int = 2):
+def _sequence(root, *, capture: bool = False, synthetic: bool = False, capture_attrs: bool = False,
+              frames: int = 2):
     """A released-layout sequence of `frames` textured frames with LiDAR points at 2-20 m in front of the left
     camera, given in the LiDAR frame through the release's transform (or the file's own, `capture`)."""
     rng = np.random.default_rng(0)
@@ -43,7 +44,8 @@ def _sequence(root, *, capture: bool = False, synthetic: bool = False, frames: i
             points_m = (np.linalg.inv(to_camera) @ cam)[:3].T / 1000.0
             layout.write_frame(seq, h5, f"frame{i:03d}", images, lidar_points_m=points_m,
                                disparity_gt=np.full((H, W), 4.0, np.float32) if synthetic else None,
-                               attrs={"condition": "day" if i % 2 == 0 else "night"})
+                               attrs={"condition": "day" if i % 2 == 0 else "night",
+                                      **({"clock_correction_ns": np.int64(0)} if capture_attrs else {})})
     return seq
 
 
@@ -75,9 +77,11 @@ def test_released_real_data_gets_the_papers_table_1(tmp_path, capsys):
     assert report.paper_comparison(first)[0] is True
 
 
-@pytest.mark.parametrize("kind, why", [("capture", "calibration/lidar_to_left"), ("synthetic", "disparity/gt")])
+@pytest.mark.parametrize("kind, why", [("capture", "calibration/lidar_to_left"), ("synthetic", "disparity/gt"),
+                                       ("capture_attrs", "clock_correction_ns")])
 def test_captures_and_rendered_frames_get_no_paper_column(tmp_path, kind, why):
-    seq = _sequence(tmp_path / "data", capture=kind == "capture", synthetic=kind == "synthetic")
+    seq = _sequence(tmp_path / "data", capture=kind == "capture", synthetic=kind == "synthetic",
+                    capture_attrs=kind == "capture_attrs")
     out = tmp_path / "eval"
     assert main(FLAGS + ["--data", str(seq), "--out", str(out)]) == 0
     md = (out / "results.md").read_text()

@@ -77,8 +77,9 @@ def paper_comparison(dataset) -> tuple[bool, str]:
 
     True only for the released layout holding real captures of the authors' rig: a `ReleasedDataset`
     (possibly behind a wrapper with a `.dataset` attribute, such as eval.py's first-N-frames view) whose HDF5
-    files carry no `calibration/lidar_to_left` (written by this project's captures, `acquisition/`) and whose
-    frames have no `disparity/gt` (the rendered synthetic data).  The paper's test split itself is not marked in
+    files carry none of what this project's capture writer (`acquisition/storage.py`) adds, a
+    `calibration/lidar_to_left` or a frame's `clock_correction_ns` attribute, and whose frames have no
+    `disparity/gt` (the rendered synthetic data).  The paper's test split itself is not marked in
     the files: released training sequences would pass too.
     """
     from rgbnir_jax.data.released import ReleasedDataset  # h5py, only for the released layout
@@ -101,6 +102,9 @@ def paper_comparison(dataset) -> tuple[bool, str]:
                 if "lidar_to_left" in f["calibration"].attrs:
                     return False, (f"a capture of this project's rig ({h5_path} has calibration/lidar_to_left), "
                                    "not the released real data the paper's numbers are for")
+                if any("clock_correction_ns" in f[f"frame/{fid}"].attrs for fid in fids):
+                    return False, (f"a capture of this project's rig ({h5_path} has the capture writer's "
+                                   "clock_correction_ns), not the released real data the paper's numbers are for")
                 if any(f"frame/{fid}/disparity/gt" in f for fid in fids):
                     return False, (f"rendered synthetic frames ({h5_path} has disparity/gt), not the released "
                                    "real data the paper's numbers are for")
