@@ -212,13 +212,15 @@ def evaluate(dataset, runner: MethodRunner, methods: list[Method], out, *, ident
       out: output folder.  identity: names the dataset in `run.json`.  fresh: discard earlier records.
       on_frame: called as `on_frame(frame, input_cache)` on each loaded frame (e.g. to export fused images);
         when given, frames whose results are all there are still loaded.
-      max_depth_m: the depth metrics' maximum depth in metres (`metrics` module doc).
+      max_depth_m: the depth metrics' maximum depth in metres (`metrics` module doc); None or inf: no cap.
       settings: more run-wide settings that change numbers (JSON-able), recorded and compared with `run.json`.
       say: receives the one line saying how many frames a resumed run reuses.
     Raises ValueError (nothing computed) when `out` holds records of another run (module doc).
     """
     out = pathlib.Path(out)
-    settings = {"max_depth_m": float(max_depth_m),
+    if max_depth_m is None:  # no cap (the paper's rule): recorded as null, never as JSON's non-standard Infinity
+        max_depth_m = float("inf")
+    settings = {"max_depth_m": None if np.isinf(float(max_depth_m)) else float(max_depth_m),
                 "learned_fusion": getattr(runner, "learned_fusion", "pair"), **(settings or {})}
     info = {"dataset": identity, "frames": len(dataset), "frame_list": frame_list_digest(frame_paths(dataset)),
             "settings": settings}
