@@ -31,7 +31,14 @@ from tqdm import tqdm
 
 from rgbnir_jax.cli import run_command
 from rgbnir_jax.cli.folder_lock import hold_folder
+from rgbnir_jax.evaluation.methods import MethodRunner, select_methods
+from rgbnir_jax.evaluation.report import aggregate
+from rgbnir_jax.evaluation.runner import evaluate
+from rgbnir_jax.evaluation.sequence import ProceduralSequence
 from rgbnir_jax.experiments import ablations_variants as av
+from rgbnir_jax.inference.loading import load_feature_fusion_model
+from rgbnir_jax.training.extract import extract
+from rgbnir_jax.training.loop import train
 
 STATE_FILE, RESULT_FILE = "ablation.json", "result.json"
 PROG = "python -m rgbnir_jax.experiments.ablations"
@@ -76,6 +83,7 @@ def prepare_out(out: pathlib.Path, state: dict, fresh: bool) -> None:
     Raises ValueError (nothing changed) when `out` holds results made with other settings and not `fresh`.
     """
     path = out / STATE_FILE
+    state = json.loads(json.dumps(state))  # as it is read back (tuples as lists)
     if fresh:
         for name in (json.loads(path.read_text()).get("variants", {}) if path.exists() else {}):
             shutil.rmtree(out / name, ignore_errors=True)
@@ -103,14 +111,6 @@ def _last_metrics(work: pathlib.Path) -> dict:
 
 def run_variant(folder: pathlib.Path, variant: av.Variant, config, budget: av.Budget, *, progress: bool) -> dict:
     """Train (or resume) and evaluate one variant in `folder`; returns and writes its `result.json`."""
-    from rgbnir_jax import load_feature_fusion_model
-    from rgbnir_jax.evaluation.methods import MethodRunner, select_methods
-    from rgbnir_jax.evaluation.report import aggregate
-    from rgbnir_jax.evaluation.runner import evaluate
-    from rgbnir_jax.evaluation.sequence import ProceduralSequence
-    from rgbnir_jax.training.extract import extract
-    from rgbnir_jax.training.loop import train
-
     work, start = folder / "work", time.perf_counter()
     if not (work / "checkpoints" / str(budget.steps)).is_dir():  # the final checkpoint: training is done
         train(config, work)

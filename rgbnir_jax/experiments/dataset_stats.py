@@ -35,6 +35,7 @@ from rgbnir_jax.cli.folder_lock import hold_folder
 from rgbnir_jax.contract import CONDITIONS, condition_or_unknown
 from rgbnir_jax.data.frame_filters import frame_error
 from rgbnir_jax.data.released import find_sequences
+from rgbnir_jax.experiments.dataset_stats_report import write_figures, write_summary
 
 PROG = "python -m rgbnir_jax.experiments.dataset_stats"
 MODALITIES = ("rgb", "nir")
@@ -142,8 +143,6 @@ def summarise(collected: dict, *, bins: int = 20) -> dict:
 
 def run(root, out, *, bins: int = 20, progress: bool = True) -> dict:
     """Collect, summarise and write `stats.json`, `summary.md` and the figures into `out`; returns the summary."""
-    from rgbnir_jax.experiments.dataset_stats_report import write_figures, write_summary
-
     collected = collect(root, progress=progress)
     summary = summarise(collected, bins=bins)
     out = pathlib.Path(out)

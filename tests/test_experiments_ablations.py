@@ -1,0 +1,91 @@
+"""`python -m rgbnir_jax.experiments.ablations`: the variants, the table beside the paper's numbers, the
+settings rule, and one `--quick` run with its resume (issue 29 item 2)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from rgbnir_jax.experiments import ablations as ab
+from rgbnir_jax.experiments import ablations_variants as av
+from rgbnir_jax.models.attention import FUSIONS
+from rgbnir_jax.models.config import ALTER_OPTIONS
+
+
+def test_variants_cover_the_papers_ablations(tmp_path):
+    c = ab.load_config()
+    by_name = {v.name: v for v in av.variants("schedules")}
+    assert list(by_name) == ["Fusion", "Origin", "Mixed", "Nir"]
+    for name, v in by_name.items():
+        v.apply(c)
+        assert tuple(c.model.schedule) == ALTER_OPTIONS[name]
+    assert [v.name for v in av.variants("fusions")] == list(FUSIONS)
+    (tmp_path / "raftstereo-sceneflow.pth").write_bytes(b"")
+    (tmp_path / "raftstereo-realtime.pth").write_bytes(b"")  # shared backbone: the fusion model refuses it
+    names = [v.name for v in av.encoder_variants(tmp_path)]
+    assert names == ["demo", "random", "raftstereo-sceneflow.pth"]
+    random = av.encoder_variants(tmp_path)[1]
+    random.apply(c)
+    assert (c.init_checkpoint, c.allow_random_init, tuple(c.frozen)) == ("", True, ())
+    with pytest.raises(ValueError, match="ablation must be one of"):
+        av.variants("encoders")
+
+
+def _result(name, epe, lt3, depth_rmse):
+    return {"variant": name, "describe": f"change {name}",
+            "all": {"disp_mae": epe, "disp_lt3": lt3, "depth_rmse": depth_rmse},
+            "conditions": {"night": {"disp_mae": epe + 1}}, "train": {"step": 2, "epe": 3.0}}
+
+
+def test_table_puts_the_paper_numbers_beside_ours(tmp_path):
+    rows = ab.table_rows("schedules", [_result("Nir", 1.5, 0.75, 2.0), _result("Fusion", 2.5, 0.5, 3.0)])
+    assert [r["paper"] for r in rows] == [6.747, 7.440]  # reference-notes.md section 6
+    assert rows[0]["bad3"] == pytest.approx(0.25)
+    text = ab.write_table(tmp_path, "schedules", av.QUICK_BUDGET, rows)
+    assert "| paper, real test set: depth error (m) |" in text
+    assert "| Nir | change Nir | 6.747 | 2.000 | 1.500 | 25.0 | 2.50 |" in text
+    fusion_rows = ab.table_rows("fusions", [_result("AFF", 1.0, 1.0, 1.0)])
+    assert fusion_rows[0]["paper"] is None
+    assert "| AFF | change AFF | - |" in ab.write_table(tmp_path, "fusions", av.QUICK_BUDGET, fusion_rows)
+    saved = json.loads((tmp_path / "table.json").read_text())
+    assert saved["paper_label"] == av.PAPER_LABEL and saved["rows"][0]["variant"] == "AFF"
+
+
+def test_other_settings_are_refused_and_fresh_starts_over(tmp_path):
+    state = {"ablation": "fusions", "budget": {"steps": 2}, "variants": {"add": {"lr": 1.0}}}
+    ab.prepare_out(tmp_path, state, fresh=False)
+    (tmp_path / "add").mkdir()
+    ab.prepare_out(tmp_path, {**state, "variants": {"mul": {"lr": 1.0}}}, fresh=False)  # a new variant: added
+    assert set(json.loads((tmp_path / ab.STATE_FILE).read_text())["variants"]) == {"add", "mul"}
+    with pytest.raises(ValueError, match=r"other settings \(add\.lr: 1\.0 -> 2\.0\); pass --fresh"):
+        ab.prepare_out(tmp_path, {**state, "variants": {"add": {"lr": 2.0}}}, fresh=False)
+    with pytest.raises(ValueError, match="budget.steps: 2 -> 3"):
+        ab.prepare_out(tmp_path, {**state, "budget": {"steps": 3}}, fresh=False)
+    ab.prepare_out(tmp_path, {**state, "budget": {"steps": 3}}, fresh=True)
+    assert not (tmp_path / "add").exists()
+    assert json.loads((tmp_path / ab.STATE_FILE).read_text())["budget"] == {"steps": 3}
+
+
+def test_quick_run_trains_evaluates_tables_and_resumes(tmp_path, capsys):
+    out = tmp_path / "schedules"
+    assert ab.main(["schedules", "--quick", "--out", str(out), "--no-progress"]) == 0
+    table = json.loads((out / "table.json").read_text())
+    assert [r["variant"] for r in table["rows"]] == ["Fusion", "Nir"]  # the paper's row order
+    for row in table["rows"]:
+        assert row["train_steps"] == av.QUICK_BUDGET.steps
+        assert 0 < row["epe_px"] < 50 and 0 <= row["bad3"] <= 1 and row["depth_rmse_m"] > 0
+        assert (out / row["variant"] / "model.npz").exists()
+    assert "| Nir | schedule fusion+nir" in (out / "table.md").read_text()
+    capsys.readouterr()
+
+    assert ab.main(["schedules", "--quick", "--out", str(out), "--no-progress"]) == 0  # nothing retrained
+    err = capsys.readouterr().err
+    assert err.count("done earlier") == 2 and "compiling" not in err
+    assert json.loads((out / "table.json").read_text())["rows"] == table["rows"]
+
+    assert ab.main(["schedules", "--out", str(out), "--variants", "Nir", "--no-progress"]) == 2  # other budget
+    err = capsys.readouterr().err.strip()
+    assert "other settings" in err and "--fresh" in err and err.count("\n") == 0
+    assert ab.main(["schedules", "--quick", "--variants", "Nirr", "--out", str(out)]) == 2
+    assert "'Nirr' is not a variant of schedules" in capsys.readouterr().err
