@@ -251,10 +251,11 @@ def _check_pretrained_start(cfg) -> None:
     """Freezing parts only makes sense with pretrained ones: without their checkpoint, stop and say which."""
     if not cfg.frozen or cfg.allow_random_init:
         return
-    needed = [("init_checkpoint", cfg.init_checkpoint, "a RAFT-Stereo checkpoint, e.g. raftstereo-sceneflow.pth")]
+    needed = [("init_checkpoint", cfg.init_checkpoint,
+               "a RAFT-Stereo checkpoint, e.g. raftstereo-eth3d.pth (the paper's start)")]
     if cfg.task == "image_fusion":
         needed = [("image_fusion.stereo_checkpoint", cfg.image_fusion.stereo_checkpoint,
-                   "the frozen RAFT-Stereo, e.g. raftstereo-sceneflow.pth")]
+                   "the frozen RAFT-Stereo, e.g. raftstereo-middlebury.pth (the release's)")]
         if any("encoder" in pattern for pattern in cfg.frozen) and cfg.image_fusion.start == "checkpoint":
             needed.append(("init_checkpoint", cfg.init_checkpoint, "HSVNet weights with a trained encoder, e.g. "
                            "the release's model_image_fusion.pth, or image_fusion.start='raft_fnet'"))
