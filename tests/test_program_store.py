@@ -96,3 +96,13 @@ def test_lowered_and_compiled_with_donation_take_the_original_arguments(store):
     donated = {"w": jnp.ones(4), "n": jnp.int32(0)}
     compiled(donated, jnp.ones(2))
     assert donated["w"].is_deleted()  # the state's buffers were donated, as with jax.jit(donate_argnums=0)
+
+
+def test_inside_another_transformation_it_is_the_jitted_function(store):
+    traces = []
+    fn = stored_jit(_counting(traces), name="jit(f)", static="v1")
+    batched = jax.vmap(lambda x: fn(_params(), x)["y"])(jnp.zeros((2, 3)))
+    np.testing.assert_allclose(batched, np.tanh(0.5), rtol=1e-6)
+    grad = jax.grad(lambda x: fn(_params(), x)["y"].sum())(jnp.zeros(3))
+    np.testing.assert_allclose(grad, np.arange(1.0, 4.0) * (1 - np.tanh(0.5) ** 2), rtol=1e-5)
+    assert not os.listdir(store)  # nothing exported from a tracer

@@ -124,6 +124,8 @@ class StoredFunction:
         if folder is None or jax.device_count() != 1:
             return None
         leaves, in_tree = jax.tree_util.tree_flatten((args, kwargs))
+        if any(isinstance(x, jax.core.Tracer) for x in leaves):  # inside another jit, vmap or grad: jax.jit's work
+            return None
         key = f"{in_tree}|{_signature(leaves)}"
         with self._lock:
             if key not in self._programs:

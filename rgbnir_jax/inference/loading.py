@@ -44,13 +44,13 @@ DEMO_WEIGHTS = {"raft_stereo": DEMO_DIR / "raft_stereo.npz", "feature_fusion": D
 @functools.lru_cache(maxsize=16)
 def declared_shapes(kind: str, config: Any) -> Any:
     """The variables' structure of a model, with each leaf's declared initialiser (nothing computed)."""
-    module = build_module(kind, config, kernels="xla")
     size = 32 if config is None else 2 ** (config.n_downsample + 3)
-    rgb = jnp.zeros((1, size, size, 3), jnp.float32)
-    nir = jnp.zeros((1, size, size, 1), jnp.float32)
+    rgb = jax.ShapeDtypeStruct((1, size, size, 3), jnp.float32)  # shapes only: eval_shape computes nothing
+    nir = jax.ShapeDtypeStruct((1, size, size, 1), jnp.float32)
     images = {"raft_stereo": (rgb, rgb), "feature_fusion": (rgb, rgb, nir, nir), "image_fusion": (rgb, nir)}
-    # tracing the initialisation costs a command's second run about a second per model: kept with the programs
-    return stored_value("declared_shapes", repr((kind, config)), lambda: module_shapes(module, *images[kind]))
+    # tracing the initialisation is most of a command's model loading: kept with the traced programs
+    return stored_value("declared_shapes", repr((kind, config)),
+                        lambda: module_shapes(build_module(kind, config, kernels="xla"), *images[kind]))
 
 
 def variable_shapes(kind: str, config: Any) -> Any:
@@ -120,7 +120,7 @@ def from_raft_stereo(state: Mapping[str, Any], config: FeatureFusionConfig, seed
         names = path_names(path)
         key = torch_key(names)
         try:
-            out.append(jnp.asarray(to_flax_array(state[key], names[-1], value.shape)))
+            out.append(jax.device_put(to_flax_array(state[key], names[-1], value.shape)))
             copied.append(key)
         except (KeyError, ValueError):
             out.append(value)
@@ -167,7 +167,7 @@ def hsvnet_from_raft_stereo(state: Mapping[str, Any], seed: int = 0) -> tuple[An
         key = torch_key(names)
         if key in wanted:
             try:
-                value = jnp.asarray(to_flax_array(state[wanted[key]], names[-1], value.shape))
+                value = jax.device_put(to_flax_array(state[wanted[key]], names[-1], value.shape))
             except ValueError as err:
                 raise ValueError(f"state: {wanted[key]} cannot start {key}: {err}") from None
             copied[key] = wanted[key]
@@ -204,7 +204,7 @@ def load_variables(kind: str, source: Source, config: Any = None, *, seed: int =
     what = "state dict" if isinstance(source, Mapping) else f"checkpoint {source}"
     variables, _ = state_dict_to_variables(state, variable_shapes(kind, config), what=what,
                                            ignore_prefixes=unused_reference_prefixes(config))
-    return config, jax.tree_util.tree_map(jnp.asarray, variables)
+    return config, jax.device_put(variables)  # a plain copy: jnp.asarray would compile a program per shape
 
 
 def load_stereo_model(source: Source = None, config: RAFTStereoConfig | None = None,

@@ -91,9 +91,9 @@ def _draw(leaf, path, rng: np.random.Generator):
             value = s * rng.standard_normal(spec.shape)
         else:
             value = np.full(spec.shape, 1.0 if kind == "ones" else 0.0)
-        return jnp.asarray(value, spec.dtype)
+        return jax.device_put(np.asarray(value, spec.dtype))  # a copy, no program compiled per shape
     running_var = str(getattr(path[-1], "key", path[-1])) == "var"
-    return jnp.full(leaf.shape, 1.0 if running_var else 0.0, leaf.dtype)
+    return jax.device_put(np.full(leaf.shape, 1.0 if running_var else 0.0, leaf.dtype))
 
 
 def fresh_variables(shapes: Any, seed: int = 0) -> Any:
