@@ -42,6 +42,11 @@ os.environ["RGBNIR_COMPILE_CACHE"] = "0"
 os.environ["XLA_FLAGS"] = " ".join((os.environ.get("XLA_FLAGS", ""), *TEST_XLA_FLAGS)).strip()
 
 
+def pytest_xdist_auto_num_workers(config) -> int:
+    """`-n auto` (pyproject's addopts): a worker per core, at most four (each holds a JAX process: a few GB)."""
+    return max(1, min(4, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1))
+
+
 def shared_root() -> pathlib.Path:
     env = os.environ.get("RGBNIR_SHARED")
     return pathlib.Path(env) if env else REPO_ROOT.parent / "shared"
