@@ -35,8 +35,9 @@ Every choice and its source:
   net/extractor.py), so each GPU normalises over its own 12 frames (24 maps): the same count as here.  What
   differs is the step: the release averages gradients over 12 x (GPU count) frames, and neither the paper nor
   the release says how many GPUs.  `--config.batch_size=12*G` matches a G-GPU step but then normalises over
-  12*G frames; statistics per device, the release's rule for that case, are not implemented (a documented
-  difference: it would need the fusion to run under shard_map).
+  12*G frames unless `--config.feature_fusion.fusion_stats=device` (each device normalises its own share of
+  the batch, as each GPU does in the release; on one device it is "batch"): on G devices,
+  `--config.batch_size=12*G --config.feature_fusion.fusion_stats=device` is the release's G-GPU step.
 - gamma 0.9, weights 0.9^(n - i - 1) over the 14 updates (`loss.weighting = "paper"`): the paper's sequence loss
   (Sec. 4) and the release's `loss_function.py`, not RAFT-Stereo's adjusted gamma^(15 / (n - 1)).
 - crop (540, 720) at random (`data.crop_mode = "random"`), the real frames whole: the release trains on whole

@@ -1,12 +1,16 @@
 """MS-CAM and the feature fusions: names, batch-statistics semantics, and hand-checkable cases."""
 
+import os
+import subprocess
+import sys
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 from flax.traverse_util import flatten_dict
 
-from conftest import fixture_state_dict, load_fixture
+from conftest import REPO_ROOT, fixture_state_dict, load_fixture, xla_flags
 from rgbnir_jax.models.init import declared_shapes, unboxed_shapes
 from rgbnir_jax.models.attention import FUSIONS, BatchStatNorm, canonical_fusion_name, make_fusion
 
@@ -130,3 +134,28 @@ def test_names_and_errors():
         make_fusion("sum", C)
     with pytest.raises(ValueError, match="stats"):
         make_fusion("bAFF", C, stats="running")
+
+
+_DEVICE_MODE = """
+import jax, jax.numpy as jnp, numpy as np
+from rgbnir_jax.models.attention import BatchStatNorm
+assert jax.device_count() == 2
+x = np.random.default_rng(0).normal(size=(8, 3, 3, 2)).astype(np.float32) * 5 + 2  # [l0..l3, r0..r3]
+v = {"params": {"scale": jnp.ones(2), "bias": jnp.zeros(2)}}
+y = np.asarray(BatchStatNorm(stats="device", views=2).apply(v, x))
+share0, share1 = [0, 1, 4, 5], [2, 3, 6, 7]  # device d holds pairs 2d, 2d+1 and their right views
+ref = [np.asarray(BatchStatNorm(stats="batch").apply(v, x[s])) for s in (share0, share1)]
+print(max(float(np.abs(y[s] - r).max()) for s, r in zip((share0, share1), ref)))
+"""
+
+
+def test_device_mode_normalises_each_devices_share_of_both_views():
+    x = np.random.default_rng(0).normal(size=(4, 3, 3, 2)).astype(np.float32)
+    variables = {"params": {"scale": jnp.ones(2), "bias": jnp.zeros(2)}}
+    one_device = np.asarray(_apply(BatchStatNorm(stats="device", views=2), variables, x))
+    np.testing.assert_allclose(one_device, np.asarray(_apply(BatchStatNorm(stats="batch"), variables, x)), atol=1e-6)
+    env = dict(os.environ, XLA_FLAGS=xla_flags("--xla_force_host_platform_device_count=2"), JAX_PLATFORMS="cpu")
+    out = subprocess.run([sys.executable, "-c", _DEVICE_MODE], capture_output=True, text=True, env=env,
+                         cwd=REPO_ROOT, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert float(out.stdout.split()[-1]) < 1e-5  # two devices: each share normalised on its own

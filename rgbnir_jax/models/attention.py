@@ -14,7 +14,10 @@ and the global branch's normalisation (over one pooled vector per image) sees on
 batch; for `views=2` (the stereo model, whose batch is `[left_0..left_{N-1}, right_0..right_{N-1}]`) a sample
 is one stereo pair, so for N = 1 both modes agree exactly.  With `views=1` and `stats="sample"` the global
 branch normalises a single value per channel, so it reduces to its batch-norm bias (the value the release
-would give for a batch of one, which PyTorch itself refuses to compute).
+would give for a batch of one, which PyTorch itself refuses to compute).  `stats="device"` pools them per
+device of a data-parallel run (the release's DistributedDataParallel without SyncBatchNorm: each GPU normalises
+its own share of the batch): each view block's samples are split into `jax.device_count()` equal consecutive
+groups, the shares the trainer's batch sharding gives the devices; on one device it is "batch".
 """
 
 from __future__ import annotations
@@ -22,20 +25,22 @@ from __future__ import annotations
 from typing import Any, Callable
 
 import flax.linen as nn
+import jax
 import jax.numpy as jnp
 
 from rgbnir_jax.models.init import declared
 from rgbnir_jax.models.layers import conv2d
 from rgbnir_jax.ops import XLA, Kernels
 
-STATS_MODES = ("batch", "sample")
+STATS_MODES = ("batch", "sample", "device")
 
 
 class BatchStatNorm(nn.Module):
     """Batch norm that always uses the current statistics (no running averages), with affine scale/bias.
 
     x: (B, H, W, C).  `stats="batch"` reduces over (B, H, W); `stats="sample"` over each sample's (H, W) and
-    its `views` (the batch is laid out as `views` blocks of B / views samples).  Biased variance, as PyTorch.
+    its `views` (the batch is laid out as `views` blocks of B / views samples); `stats="device"` over each
+    device's share of every view block.  Biased variance, as PyTorch.
     Statistics are computed in float32 whatever the input dtype.
     """
 
@@ -52,13 +57,17 @@ class BatchStatNorm(nn.Module):
         if self.stats == "batch":
             mean = jnp.mean(x32, axis=(0, 1, 2), keepdims=True)
             var = jnp.mean(jnp.square(x32 - mean), axis=(0, 1, 2), keepdims=True)
-        elif self.stats == "sample":
+        elif self.stats in ("sample", "device"):
             b, h, w, _ = x32.shape
-            grouped = x32.reshape(self.views, b // self.views, h, w, c)
-            mean = jnp.mean(grouped, axis=(0, 2, 3), keepdims=True)
-            var = jnp.mean(jnp.square(grouped - mean), axis=(0, 2, 3), keepdims=True)
-            mean = jnp.broadcast_to(mean, grouped.shape[:1] + mean.shape[1:]).reshape(b, 1, 1, c)
-            var = jnp.broadcast_to(var, grouped.shape[:1] + var.shape[1:]).reshape(b, 1, 1, c)
+            n = b // self.views
+            groups = n if self.stats == "sample" else jax.device_count()
+            if n % groups:
+                raise ValueError(f"stats='device': {n} samples per view do not split over {groups} devices")
+            grouped = x32.reshape(self.views, groups, n // groups, h, w, c)
+            mean = jnp.mean(grouped, axis=(0, 2, 3, 4), keepdims=True)
+            var = jnp.mean(jnp.square(grouped - mean), axis=(0, 2, 3, 4), keepdims=True)
+            mean = jnp.broadcast_to(mean, grouped.shape[:3] + mean.shape[3:]).reshape(b, 1, 1, c)
+            var = jnp.broadcast_to(var, grouped.shape[:3] + var.shape[3:]).reshape(b, 1, 1, c)
         else:
             raise ValueError(f"stats must be one of {STATS_MODES}, got {self.stats!r}")
         y = (x32 - mean) / jnp.sqrt(var + self.eps) * scale + bias

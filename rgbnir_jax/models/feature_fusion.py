@@ -37,8 +37,9 @@ class RAFTStereoFusion(nn.Module):
     """Parameters under the release's names, and the encoder of one forward pass (images NHWC, 0..255).
 
     `fusion_stats` chooses how the fusion's batch norms normalise: "batch" (the release: statistics over all
-    2N feature maps, so a sample's result depends on the rest of the batch) or "sample" (per stereo pair;
-    identical to "batch" for N = 1).  See `rgbnir_jax.models.attention`.
+    2N feature maps, so a sample's result depends on the rest of the batch), "sample" (per stereo pair;
+    identical to "batch" for N = 1) or "device" (per device's share of the pairs, as the release's per-GPU
+    batch norms).  See `rgbnir_jax.models.attention`.
 
     Memory and speed knobs (the same values): `kernels`, the kernel set (`rgbnir_jax.ops`);
     `per_image_encoder`, fnet encodes one image at a time (`BasicEncoder.per_sample`: the trainer's choice

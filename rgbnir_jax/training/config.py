@@ -59,7 +59,7 @@ SOURCES = {"procedural": procedural_source(), "folder": folder_source("")}
 
 _SECTIONS = {
     "raft_stereo": dict(modality="rgb"),  # which images it matches: rgb | nir (repeated to 3 channels)
-    "feature_fusion": dict(fusion_stats="batch"),  # the fusion's batch-norm statistics: batch | sample
+    "feature_fusion": dict(fusion_stats="batch"),  # the fusion's batch-norm statistics: batch | sample | device
     # the frozen RAFT-Stereo run on the fused pair, and the weights of the photometric and disparity losses;
     # start: "checkpoint" (HSVNet from init_checkpoint, fresh if empty) or "raft_fnet" (the paper, Sec. 4.1: the
     # encoder from the fnet of init_checkpoint or else stereo_checkpoint, the rest fresh; tasks.hsvnet_start);
@@ -221,7 +221,9 @@ def validate(cfg, *, check_paths: bool = True) -> None:
               (f"{cfg.task}.photometric", section.get("photometric", "paper"), tuple(PHOTOMETRIC_RULES)),
               (f"{cfg.task}.photometric_views", section.get("photometric_views", "left"), ("left", "both")),
               (f"{cfg.task}.modality", section.get("modality", "rgb"), ("rgb", "nir")),
-              (f"{cfg.task}.fusion_stats", section.get("fusion_stats", "batch"), STATS_MODES)]
+              # "device" groups each view block of the batch; HSVNet fuses [lefts; rights] as one block
+              (f"{cfg.task}.fusion_stats", section.get("fusion_stats", "batch"),
+               STATS_MODES if cfg.task == "feature_fusion" else ("batch", "sample"))]
     for name, value, choices in checks:
         if value not in choices:
             raise ValueError(f"config.{name} must be one of {choices}, got {value!r}")
