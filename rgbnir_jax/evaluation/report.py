@@ -31,9 +31,13 @@ import json
 import math
 import pathlib
 
+import h5py
+
+from rgbnir_jax.contract import CONDITIONS
+from rgbnir_jax.data.released import ReleasedDataset
+
 from . import benchmark_metrics, metrics
 from .methods import METHODS
-from rgbnir_jax.contract import CONDITIONS
 
 TABLE_METRICS = {  # name: (title, unit, digits)
     "bench_epe": ("End-point error, the benchmark's protocol", "px, mean of per-image EPE over the valid pixels, "
@@ -82,16 +86,12 @@ def paper_comparison(dataset) -> tuple[bool, str]:
     `disparity/gt` (the rendered synthetic data).  The paper's test split itself is not marked in
     the files: released training sequences would pass too.
     """
-    from rgbnir_jax.data.released import ReleasedDataset  # h5py, only for the released layout
-
     count = len(dataset)
     while not isinstance(dataset, ReleasedDataset) and hasattr(dataset, "dataset"):
         dataset = dataset.dataset
     if not isinstance(dataset, ReleasedDataset):
         kind = getattr(dataset, "benchmark", None) or type(dataset).__name__
         return False, f"not the released real data ({kind}): the paper's numbers are for its real test set"
-    import h5py
-
     frames = dataset.frames[:count]
     by_file: dict = {}
     for _, fid, h5_path in frames:
