@@ -153,13 +153,19 @@ def test_a_second_run_loads_its_programs_from_the_cache(tmp_path):
         runs.append(_run(["--left", "left.png", "--right", "right.png", "--model", str(weights), "--iters", "2",
                           "--out", str(out)], env, tmp_path))
         outputs.append(np.load(out / "left.npy"))
+        programs = sorted(p.name for p in (folder.parent / "programs").iterdir())
         if run == "first":
             entries = sorted(p.name for p in folder.iterdir())
             assert entries, "the first run wrote nothing into the cache"
+            stored = programs
+            assert any(name.startswith("make_disparity_fn") for name in stored), stored  # the traced program
+        else:
+            assert programs == stored  # the second run exported nothing new: it called the stored programs
     first, second = runs
     assert first["misses"] > 0 and first["hits"] == 0, first
-    # every program the first run kept is loaded (faster ones than compile_cache.MIN_COMPILE_TIME_S are not kept)
-    assert second["hits"] >= len(entries), (entries, second)
+    # every program the second run compiles comes from the cache (it needs fewer: the program store keeps the
+    # model's parameter shapes, so it never initialises one)
+    assert second["hits"] >= 1 and second["misses"] == 0, (entries, second)
     assert second["compile_s"] < first["compile_s"] / 2, (first, second)
     np.testing.assert_array_equal(outputs[0], outputs[1])  # the cached program computes the same
 

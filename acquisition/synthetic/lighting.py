@@ -143,7 +143,7 @@ def sample_lighting(key: jax.Array, preset: str = "day", depth_scale: float = 1.
     active_pos = np.array([0.5 * baseline, -0.25 * baseline, 0.0])
     active_dir = np.array([0.0, 0.0, 1.0])
     half = np.deg2rad(rng.uniform(30.0, 45.0))
-    f32 = lambda x: jnp.asarray(x, dtype=jnp.float32)  # noqa: E731
+    f32 = lambda x: jax.device_put(np.asarray(x, dtype=np.float32))  # noqa: E731 -- a copy: no program per shape
     params = LightingParams(
         ambient_pos=f32(pos), ambient_power=f32(power), ambient_color=f32(color), ambient_nir=f32(nir),
         attenuation=f32(0.05 / D**2), active_pos=f32(active_pos), active_dir=f32(active_dir),

@@ -40,8 +40,9 @@ __all__ = ["CACHE_ENV", "FLAG_HELP", "MIN_COMPILE_TIME_S", "SLOW_COMPILE_S", "an
            "announce_slow_compiles", "cache_dir", "enable_compile_cache", "program_dir", "setup_command_line"]
 
 CACHE_ENV = "RGBNIR_COMPILE_CACHE"
-# Programs that compile faster than this are not written to the cache (not worth a file read).
-MIN_COMPILE_TIME_S = 0.2
+# Programs that compile faster than this are not written to the cache (a file read costs about half the
+# compilation of the small programs above it).
+MIN_COMPILE_TIME_S = 0.02
 SLOW_COMPILE_S = 1.0
 FLAG_HELP = ("do not keep compiled programs in the persistent compilation cache ($XDG_CACHE_HOME/rgbnir-jax/xla, "
              "else ~/.cache/rgbnir-jax/xla); also RGBNIR_COMPILE_CACHE=0")
