@@ -163,9 +163,10 @@ def test_a_second_run_loads_its_programs_from_the_cache(tmp_path):
             assert programs == stored  # the second run exported nothing new: it called the stored programs
     first, second = runs
     assert first["misses"] > 0 and first["hits"] == 0, first
-    # every program the second run compiles comes from the cache (it needs fewer: the program store keeps the
-    # model's parameter shapes, so it never initialises one)
-    assert second["hits"] >= 1 and second["misses"] == 0, (entries, second)
+    # the second run loads from the cache (it needs fewer programs: the program store keeps the model's parameter
+    # shapes, so it never initialises one; programs compiled faster than MIN_COMPILE_TIME_S are not kept, and
+    # which those are depends on the machine's load)
+    assert second["hits"] >= 1, (entries, second)
     assert second["compile_s"] < first["compile_s"] / 2, (first, second)
     np.testing.assert_array_equal(outputs[0], outputs[1])  # the cached program computes the same
 

@@ -68,24 +68,26 @@ def test_other_settings_are_refused_and_fresh_starts_over(tmp_path):
 
 
 def test_quick_run_trains_evaluates_tables_and_resumes(tmp_path, capsys):
-    out = tmp_path / "schedules"
-    assert ab.main(["schedules", "--quick", "--out", str(out), "--no-progress"]) == 0
+    # one variant (the parameter-free "add" fusion: the cheapest program): the driver end to end; the rows'
+    # order and the paper's column are test_table_puts_the_paper_numbers_beside_ours's
+    out = tmp_path / "fusions"
+    assert ab.main(["fusions", "--quick", "--variants", "add", "--out", str(out), "--no-progress"]) == 0
     table = json.loads((out / "table.json").read_text())
-    assert [r["variant"] for r in table["rows"]] == ["Fusion", "Nir"]  # the paper's row order
+    assert [r["variant"] for r in table["rows"]] == ["add"]
     for row in table["rows"]:
         assert row["train_steps"] == av.QUICK_BUDGET.steps
         assert 0 < row["epe_px"] < 50 and 0 <= row["bad3"] <= 1 and row["depth_rmse_m"] > 0
         assert (out / row["variant"] / "model.npz").exists()
-    assert "| Nir | schedule fusion+nir" in (out / "table.md").read_text()
+    assert "| add | " in (out / "table.md").read_text()
     capsys.readouterr()
 
-    assert ab.main(["schedules", "--quick", "--out", str(out), "--no-progress"]) == 0  # nothing retrained
+    assert ab.main(["fusions", "--quick", "--variants", "add", "--out", str(out), "--no-progress"]) == 0
     err = capsys.readouterr().err
-    assert err.count("done earlier") == 2 and "compiling" not in err
+    assert err.count("done earlier") == 1 and "compiling" not in err  # nothing retrained
     assert json.loads((out / "table.json").read_text())["rows"] == table["rows"]
 
-    assert ab.main(["schedules", "--out", str(out), "--variants", "Nir", "--no-progress"]) == 2  # other budget
+    assert ab.main(["fusions", "--out", str(out), "--variants", "add", "--no-progress"]) == 2  # other budget
     err = capsys.readouterr().err.strip()
     assert "other settings" in err and "--fresh" in err and err.count("\n") == 0
-    assert ab.main(["schedules", "--quick", "--variants", "Nirr", "--out", str(out)]) == 2
+    assert ab.main(["schedules", "--quick", "--variants", "Nirr", "--out", str(tmp_path / "s")]) == 2
     assert "'Nirr' is not a variant of schedules" in capsys.readouterr().err

@@ -93,9 +93,14 @@ def _schedule(option: str) -> Variant:
     return Variant(option, f"schedule {'+'.join(ALTER_OPTIONS[option])} ({PAPER_ROW_NAMES[option]})", apply)
 
 
+FUSION_BN_PATTERN = r"/\w+_bn\d/"  # the recipe's frozen pattern for the MS-CAM fusions' batch norms
+
+
 def _fusion(name: str) -> Variant:
     def apply(c):
         c.model.fusion = name
+        if name not in ("bAFF", "AFF", "iAFF"):  # no MS-CAM, no batch norms: the pattern would match nothing
+            c.frozen = tuple(p for p in c.frozen if p != FUSION_BN_PATTERN)
     return Variant(name, f"fusion {name}", apply)
 
 
