@@ -33,7 +33,7 @@ import jax
 import numpy as np
 
 from .lighting import sample_lighting
-from .procedural import _inside, _layer_params, _texture
+from .procedural import _inside, _texture, scene_layers
 from .render import render_pair
 
 __all__ = ["orbit_path", "render_layers", "value_noise", "path_scene", "render_path"]
@@ -127,14 +127,7 @@ def render_layers(layers: list[dict], K: np.ndarray, baseline: float, rotation: 
 
 def path_scene(seed: int, height: int, width: int, *, n_objects: int | None = None) -> dict:
     """The layers, intrinsics and baseline of `procedural_scene(seed, height, width)` (same draws)."""
-    if int(height) < 8 or int(width) < 8:
-        raise ValueError(f"height and width must be at least 8, got {height}x{width}")
-    rng = np.random.default_rng(int(seed))
-    if n_objects is None:
-        n_objects = int(rng.integers(2, 6))
-    layers = _layer_params(rng, int(height), int(width), int(n_objects))
-    fx = float(width)
-    K = np.array([[fx, 0.0, (width - 1) / 2.0], [0.0, fx, (height - 1) / 2.0], [0.0, 0.0, 1.0]])
+    layers, K = scene_layers(seed, height, width, n_objects=n_objects)
     return {"layers": layers, "K": K, "baseline": 0.1, "height": int(height), "width": int(width)}
 
 

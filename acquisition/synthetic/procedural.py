@@ -99,6 +99,20 @@ def _render_view(layers: list[dict], height: int, width: int, right: bool):
     return rgb, best.astype(np.float32), material
 
 
+def scene_layers(seed: int, height: int, width: int, *, n_objects: int | None = None):
+    """`(layers, K)` of the procedural scene `seed`: its planar layers (the draws `procedural_scene` renders)
+    and its intrinsics (3, 3) float64, fx = fy = width, principal point at the centre."""
+    if int(height) < 8 or int(width) < 8:
+        raise ValueError(f"height and width must be at least 8, got {height}x{width}")
+    rng = np.random.default_rng(int(seed))
+    if n_objects is None:
+        n_objects = int(rng.integers(2, 6))
+    layers = _layer_params(rng, int(height), int(width), int(n_objects))
+    fx = float(width)
+    K = np.array([[fx, 0.0, (width - 1) / 2.0], [0.0, fx, (height - 1) / 2.0], [0.0, 0.0, 1.0]])
+    return layers, K
+
+
 def procedural_scene(seed: int, height: int, width: int, *, n_objects: int | None = None) -> dict:
     """A random textured stereo scene with exact disparity in both views.
 
@@ -113,16 +127,9 @@ def procedural_scene(seed: int, height: int, width: int, *, n_objects: int | Non
       pixels (> 0), `material` and `material_right` (H, W) int32, `K` (3, 3) float64 (fx = fy = width,
       principal point at the centre), `baseline` (float, metres, 0.1), `seed`.
     """
-    if int(height) < 8 or int(width) < 8:
-        raise ValueError(f"height and width must be at least 8, got {height}x{width}")
-    rng = np.random.default_rng(int(seed))
-    if n_objects is None:
-        n_objects = int(rng.integers(2, 6))
-    layers = _layer_params(rng, int(height), int(width), int(n_objects))
+    layers, K = scene_layers(seed, height, width, n_objects=n_objects)
     rgb_l, disp_l, mat_l = _render_view(layers, int(height), int(width), right=False)
     rgb_r, disp_r, mat_r = _render_view(layers, int(height), int(width), right=True)
-    fx = float(width)
-    K = np.array([[fx, 0.0, (width - 1) / 2.0], [0.0, fx, (height - 1) / 2.0], [0.0, 0.0, 1.0]])
     rgb_l, rgb_r = np.round(rgb_l * 255).astype(np.uint8), np.round(rgb_r * 255).astype(np.uint8)
     return {
         "rgb_left": rgb_l,

@@ -38,7 +38,7 @@ from .frame_filters import frame_error, pseudo_disparity
 from .images import read_png
 from rgbnir_jax.contract import DISTORTED_SUFFIX, IMAGE_FILES, condition_or_unknown
 
-__all__ = ["ReleasedDataset", "find_sequences", "SUPERVISION"]
+__all__ = ["ReleasedDataset", "find_sequences", "SUPERVISION", "attribute_text"]
 
 log = logging.getLogger(__name__)
 
@@ -54,11 +54,12 @@ def find_sequences(root) -> list[pathlib.Path]:
     return sorted({p.parent for p in root.rglob("*.hdf5")})
 
 
-def _text(value) -> str:
+def attribute_text(value) -> str:
+    """An HDF5 attribute as text: bytes decoded, a 0-d array's item, anything else `str()`."""
     if isinstance(value, bytes):
         return value.decode()
     if isinstance(value, np.ndarray) and value.shape == ():
-        return _text(value.item())
+        return attribute_text(value.item())
     return str(value)
 
 
@@ -166,7 +167,7 @@ class ReleasedDataset:
                                             "damaged") from e
                         if fid in entries:
                             raise DataError(f"{h5_path}: frame {fid} also in {entries[fid]}")
-                        if conditions is not None and _text(attrs.get("condition", "")) not in conditions:
+                        if conditions is not None and attribute_text(attrs.get("condition", "")) not in conditions:
                             excluded.add(fid)
                             continue
                         reason = frame_error(attrs, **self.error_limits) if self.filter_errors else None
@@ -273,7 +274,7 @@ class ReleasedDataset:
                 bpnet, occ = (read("disparity/bpnet"), read("disparity/bpnet_occ_map")) if pseudo else (None, None)
                 exposure = {k: float(np.asarray(v)) for k, v in group["image"].attrs.items()} \
                     if "image" in group else {}
-                attrs = {k: (np.asarray(v) if not isinstance(v, (str, bytes)) else _text(v))
+                attrs = {k: (np.asarray(v) if not isinstance(v, (str, bytes)) else attribute_text(v))
                          for k, v in group.attrs.items()}
             except (KeyError, OSError, RuntimeError) as e:
                 raise DataError(f"{h5_path}: frame {fid} cannot be read ({' '.join(str(e).split())}): the file "

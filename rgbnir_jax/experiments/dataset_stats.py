@@ -34,7 +34,7 @@ from rgbnir_jax.cli import run_command
 from rgbnir_jax.cli.folder_lock import hold_folder
 from rgbnir_jax.contract import CONDITIONS, condition_or_unknown
 from rgbnir_jax.data.frame_filters import frame_error
-from rgbnir_jax.data.released import find_sequences
+from rgbnir_jax.data.released import attribute_text, find_sequences
 from rgbnir_jax.experiments.dataset_stats_report import write_figures, write_summary
 
 PROG = "python -m rgbnir_jax.experiments.dataset_stats"
@@ -42,14 +42,6 @@ MODALITIES = ("rgb", "nir")
 # Where each field lives, in the order tried (module doc; acquisition/storage.py, acquisition/render.py).
 EXPOSURE_KEYS = {m: (f"{m}_exposure_left", f"{m}_exposure") for m in MODALITIES}
 GAIN_KEYS = {m: (f"{m}_gain_left", f"{m}_gain") for m in MODALITIES}
-
-
-def _text(value) -> str:
-    if isinstance(value, bytes):
-        return value.decode()
-    if isinstance(value, np.ndarray) and value.shape == ():
-        return _text(value.item())
-    return str(value)
 
 
 def _number(attrs, keys) -> float | None:
@@ -75,7 +67,7 @@ def frame_record(group: h5py.Group) -> dict:
     attrs = group.attrs
     image = group["image"].attrs if "image" in group else {}
     points = group["lidar/points"] if "lidar/points" in group else None
-    return {"condition": condition_or_unknown(_text(attrs.get("condition", ""))),
+    return {"condition": condition_or_unknown(attribute_text(attrs.get("condition", ""))),
             "exposure": {m: _number(image, EXPOSURE_KEYS[m]) for m in MODALITIES},
             "gain": {m: _number(image, GAIN_KEYS[m]) for m in MODALITIES},
             "lidar_points": None if points is None else lidar_point_count(points[()]),
