@@ -28,18 +28,15 @@ import sys
 import tempfile
 import time
 
+from rgbnir_jax.ops import cpu_features
+
 REPO = pathlib.Path(__file__).resolve().parents[1]
 EVAL_METHODS = 17  # the default evaluation's methods that run without released weights (frames.jsonl records)
 
 
 def _cpu() -> str:
-    try:
-        for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
+    name = cpu_features().name  # /proc/cpuinfo's model name
+    return name if name != "unknown CPU" else (platform.processor() or platform.machine())
 
 
 def _timed(argv: list[str], env: dict, watch: pathlib.Path, marks: dict[str, int]) -> dict[str, float]:
