@@ -161,6 +161,8 @@ def test_a_second_run_loads_its_programs_from_the_cache(tmp_path):
             assert any(name.startswith("make_disparity_fn") for name in stored), stored  # the traced program
         else:
             assert programs == stored  # the second run exported nothing new: it called the stored programs
+            # (it may still add a compiled program: one that compiled under MIN_COMPILE_TIME_S the first time)
+            before_off = sorted(p.name for p in folder.iterdir())
     first, second = runs
     assert first["misses"] > 0 and first["hits"] == 0, first
     # the second run loads from the cache (it needs fewer programs: the program store keeps the model's parameter
@@ -174,4 +176,4 @@ def test_a_second_run_loads_its_programs_from_the_cache(tmp_path):
     off = _run(["--left", "left.png", "--right", "right.png", "--model", str(weights), "--iters", "2",
                 "--out", str(tmp_path / "off"), "--no-compile-cache"], env, tmp_path)
     assert off["hits"] == off["misses"] == 0, off
-    assert sorted(p.name for p in folder.iterdir()) == entries
+    assert sorted(p.name for p in folder.iterdir()) == before_off
