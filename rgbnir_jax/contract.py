@@ -7,6 +7,7 @@ handed to a model) is described here once:
 - `IMAGE_KEYS`: the four images of an RGB-NIR stereo frame; they are also the rig's stream names
   (`STREAM_NAMES`), since each JAI FS-1600D camera has an RGB and a NIR sensor behind one lens;
 - `IMAGE_FILES`: where a frame folder of the released layout keeps them (`data/README.md`);
+- `RIG_*`: the released rig's stereo geometry, for synthetic scenes like its frames;
 - `PAD_DIVISOR`: the stride models pad their inputs to (the reference demo's `InputPadder(divis_by=32)`);
 - image validation: `as_image_batch` and friends raise `ValueError` naming the argument and what was wrong,
   before anything is traced.  Inside `jit` only shapes and dtypes can be checked.
@@ -33,6 +34,18 @@ CLEAN_KEYS = ("rgb_left_clean", "rgb_right_clean")
 DISTORTED_SUFFIX = "_distorted"  # raw captures: `rgb/left_distorted.png`, ... (release `dataloader/inputs.py`)
 
 PAD_DIVISOR = 32
+
+# The released rig's stereo geometry, for synthetic scenes that should look like its frames.  Baseline: 133 mm
+# (the paper, Sec. 3; reference notes Sec. 3).  Focal length: the released calibration's `mtx_left[0, 0]` is not in
+# the notes nor in the release's code, so this is an assumption, stated as a fraction of the image width: 1.2 W
+# (a 45 degree horizontal field of view, 864 px at the release's 720 columns, e.g. a 6 mm lens on the FS-1600D's
+# 2 x 2-binned 6.9 um pixels).  Depths: the paper's scenes are campus streets and buildings, indoors and out; the
+# procedural "rig" scenes put their background 6 to 30 m away and their objects 1.2 to 12 m (our choice).
+RIG_BASELINE_M = 0.133
+RIG_FOCAL_PER_WIDTH = 1.2
+RIG_BACKGROUND_DEPTH_M = (6.0, 30.0)
+RIG_OBJECT_DEPTH_M = (1.2, 12.0)
+SCENE_GEOMETRIES = ("toy", "rig")  # procedural scenes: disparities scaled to the width (fx = W, B = 0.1), or the rig's
 
 COMPUTE_DTYPES = ("float32", "bfloat16", "auto")  # auto: bfloat16 where it is faster (rgbnir_jax.ops.machine)
 

@@ -60,7 +60,7 @@ TRAIN_SHORT = ["--config.model.hidden_dims=(32,32,32)", "--config.model.n_downsa
 SHORT = {  # program -> flags appended
     "train.py": TRAIN_SHORT,
     "eval.py": ["--max-frames", "1", "--iters", "1", "--feature-fusion-iters", "1", "--frames-per-condition", "1",
-                "--no-progress"],
+                "--size", "120", "160", "--no-progress"],
     "rgbnir-stereo": ["--iters", "1"],
     "acquisition render": ["--max-frames", "1", "--renders-per-frame", "1"],
     "acquisition capture": ["--size", "48", "64"],

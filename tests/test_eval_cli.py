@@ -47,7 +47,7 @@ def test_default_run_end_to_end(tmp_path, capsys):
         pngs = sorted((export / fusion / "images" / "left").glob("*.png"))
         assert [p.name for p in pngs] == ["dark-indoor-000.png", "day-000.png", "indoor-000.png", "night-000.png"]
         assert (export / fusion / "images" / "right" / "day-000.png").exists()
-        assert (export / fusion / "cameras.txt").read_text().splitlines()[2].startswith("1 PINHOLE 64 48 64.0")
+        assert (export / fusion / "cameras.txt").read_text().splitlines()[2].startswith("1 PINHOLE 64 48 76.8")
         assert "train: images/left" in (export / fusion / "data.yaml").read_text()
 
 

@@ -19,6 +19,7 @@ def test_disparity_metrics_by_hand():
     assert m["disp_mae"] == pytest.approx(4.5 / 3)
     assert m["disp_rmse"] == pytest.approx(math.sqrt((0.25 + 16.0) / 3))
     assert (m["disp_lt1"], m["disp_lt3"], m["disp_lt5"]) == pytest.approx((2 / 3, 2 / 3, 1.0))
+    assert (m["disp_bad1"], m["disp_bad3"]) == pytest.approx((1 / 3, 1 / 3))  # the 4 px error only
     valid = np.array([[False, True], [True, True]])  # drops the 0.5 px pixel
     m = metrics.disparity_metrics(pred, gt, valid)
     assert m["disp_mae"] == pytest.approx(2.0)

@@ -127,8 +127,8 @@ def render_layers(layers: list[dict], K: np.ndarray, baseline: float, rotation: 
 
 def path_scene(seed: int, height: int, width: int, *, n_objects: int | None = None) -> dict:
     """The layers, intrinsics and baseline of `procedural_scene(seed, height, width)` (same draws)."""
-    layers, K = scene_layers(seed, height, width, n_objects=n_objects)
-    return {"layers": layers, "K": K, "baseline": 0.1, "height": int(height), "width": int(width)}
+    layers, K, baseline = scene_layers(seed, height, width, n_objects=n_objects)
+    return {"layers": layers, "K": K, "baseline": baseline, "height": int(height), "width": int(width)}
 
 
 def render_path(key: jax.Array, seed: int, height: int, width: int, lighting: str = "day", *, n_views: int = 10,

@@ -21,35 +21,55 @@ from __future__ import annotations
 
 import numpy as np
 
+from rgbnir_jax.contract import (RIG_BACKGROUND_DEPTH_M, RIG_BASELINE_M, RIG_FOCAL_PER_WIDTH, RIG_OBJECT_DEPTH_M,
+                                 SCENE_GEOMETRIES)
+
 __all__ = ["procedural_scene"]
 
 
-def _layer_params(rng: np.random.Generator, height: int, width: int, n_objects: int) -> list[dict]:
-    """Random layers: a background plane, then objects ordered back to front (increasing disparity)."""
+def _layer_params(rng: np.random.Generator, height: int, width: int, n_objects: int,
+                  geometry: str = "toy") -> list[dict]:
+    """Random layers: a background plane, then objects ordered back to front (increasing disparity).
+
+    `geometry="toy"`: disparities in pixels scaled with the width (the background 2-4 px per 96 columns);
+    `"rig"`: each layer at a depth in metres (`RIG_BACKGROUND_DEPTH_M`, `RIG_OBJECT_DEPTH_M`, log-uniform) seen
+    with the rig's focal length and baseline, `d = f B / Z` at the layer's centre, slopes a fraction of that."""
     scale = width / 96.0
-    layers = [
-        {
+    if geometry == "rig":
+        fb = RIG_FOCAL_PER_WIDTH * width * RIG_BASELINE_M
+        z_bg = float(np.exp(rng.uniform(*np.log(RIG_BACKGROUND_DEPTH_M))))
+        d0 = fb / z_bg
+        b, c = float(rng.uniform(-0.2, 0.2) * d0 / width), float(rng.uniform(0.0, 1.0) * d0 / max(height, 1))
+        background = {"a": d0 - b * (width - 1) / 2 - c * (height - 1) / 2, "b": b, "c": c, "shape": "full"}
+        near, far = RIG_OBJECT_DEPTH_M
+        depths = np.sort(np.exp(rng.uniform(np.log(near), np.log(min(far, 0.8 * z_bg)), n_objects)))[::-1]
+    else:
+        background = {
             # background: a slanted plane, disparity grows toward the bottom (a floor-like tilt)
             "a": float(rng.uniform(2.0, 4.0) * scale),
             "b": float(rng.uniform(-0.01, 0.01)),
             "c": float(rng.uniform(0.0, 2.0) * scale / max(height, 1)),
             "shape": "full",
         }
-    ]
+    layers = [background]
     for k in range(n_objects):
-        base = (5.0 + 3.0 * k + rng.uniform(0.0, 2.0)) * scale
-        layers.append(
-            {
-                "a": float(base),
-                "b": float(rng.uniform(-0.03, 0.03)),
-                "c": float(rng.uniform(-0.03, 0.03)),
-                "shape": "ellipse" if rng.random() < 0.5 else "rect",
-                "cx": float(rng.uniform(0.15, 0.85) * width),
-                "cy": float(rng.uniform(0.15, 0.85) * height),
-                "rx": float(rng.uniform(0.08, 0.25) * width),
-                "ry": float(rng.uniform(0.08, 0.3) * height),
-            }
-        )
+        if geometry == "rig":
+            base = fb / float(depths[k])
+            b, c = (float(v) for v in rng.uniform(-0.15, 0.15, 2) * base / width)
+        else:
+            base = (5.0 + 3.0 * k + rng.uniform(0.0, 2.0)) * scale
+            b, c = float(rng.uniform(-0.03, 0.03)), float(rng.uniform(-0.03, 0.03))
+        layer = {
+            "a": float(base), "b": b, "c": c,
+            "shape": "ellipse" if rng.random() < 0.5 else "rect",
+            "cx": float(rng.uniform(0.15, 0.85) * width),
+            "cy": float(rng.uniform(0.15, 0.85) * height),
+            "rx": float(rng.uniform(0.08, 0.25) * width),
+            "ry": float(rng.uniform(0.08, 0.3) * height),
+        }
+        if geometry == "rig":  # `base` is the disparity at the layer's centre
+            layer["a"] = base - b * layer["cx"] - c * layer["cy"]
+        layers.append(layer)
     for layer in layers:
         layer["color"] = rng.uniform(0.15, 0.95, size=3)
         layer["freq"] = rng.uniform(0.05, 0.5, size=(3, 2)) / scale
@@ -99,35 +119,41 @@ def _render_view(layers: list[dict], height: int, width: int, right: bool):
     return rgb, best.astype(np.float32), material
 
 
-def scene_layers(seed: int, height: int, width: int, *, n_objects: int | None = None):
-    """`(layers, K)` of the procedural scene `seed`: its planar layers (the draws `procedural_scene` renders)
-    and its intrinsics (3, 3) float64, fx = fy = width, principal point at the centre."""
+def scene_layers(seed: int, height: int, width: int, *, n_objects: int | None = None, geometry: str = "toy"):
+    """`(layers, K, baseline)` of the procedural scene `seed`: its planar layers (the draws `procedural_scene`
+    renders), its intrinsics (3, 3) float64 (principal point at the centre) and its baseline in metres:
+    `geometry="toy"` fx = fy = width, B = 0.1; `"rig"` the released rig's (`rgbnir_jax.contract.RIG_*`)."""
     if int(height) < 8 or int(width) < 8:
         raise ValueError(f"height and width must be at least 8, got {height}x{width}")
+    if geometry not in SCENE_GEOMETRIES:
+        raise ValueError(f"geometry must be one of {SCENE_GEOMETRIES}, got {geometry!r}")
     rng = np.random.default_rng(int(seed))
     if n_objects is None:
         n_objects = int(rng.integers(2, 6))
-    layers = _layer_params(rng, int(height), int(width), int(n_objects))
-    fx = float(width)
+    layers = _layer_params(rng, int(height), int(width), int(n_objects), geometry)
+    fx = float(width) * (RIG_FOCAL_PER_WIDTH if geometry == "rig" else 1.0)
     K = np.array([[fx, 0.0, (width - 1) / 2.0], [0.0, fx, (height - 1) / 2.0], [0.0, 0.0, 1.0]])
-    return layers, K
+    return layers, K, (RIG_BASELINE_M if geometry == "rig" else 0.1)
 
 
-def procedural_scene(seed: int, height: int, width: int, *, n_objects: int | None = None) -> dict:
+def procedural_scene(seed: int, height: int, width: int, *, n_objects: int | None = None,
+                     geometry: str = "toy") -> dict:
     """A random textured stereo scene with exact disparity in both views.
 
     Args:
       seed: integer seed; the same seed gives the same scene.
       height, width: image size in pixels (at least 8 each).
       n_objects: number of foreground layers (default: 2 to 5, drawn from the seed).
+      geometry: "toy" (disparities scaled to the width, fx = width, baseline 0.1) or "rig" (the released rig's
+        focal length and 133 mm baseline, layers at depths like the paper's scenes: `_layer_params`).
 
     Returns:
       dict with `rgb_left`, `rgb_right` (H, W, 3) uint8 (also as `albedo_left`, `albedo_right`),
       `disparity_left`, `disparity_right` (H, W) float32
       pixels (> 0), `material` and `material_right` (H, W) int32, `K` (3, 3) float64 (fx = fy = width,
-      principal point at the centre), `baseline` (float, metres, 0.1), `seed`.
+      principal point at the centre; "rig": 1.2 x width), `baseline` (float, metres: 0.1, "rig" 0.133), `seed`.
     """
-    layers, K = scene_layers(seed, height, width, n_objects=n_objects)
+    layers, K, baseline = scene_layers(seed, height, width, n_objects=n_objects, geometry=geometry)
     rgb_l, disp_l, mat_l = _render_view(layers, int(height), int(width), right=False)
     rgb_r, disp_r, mat_r = _render_view(layers, int(height), int(width), right=True)
     rgb_l, rgb_r = np.round(rgb_l * 255).astype(np.uint8), np.round(rgb_r * 255).astype(np.uint8)
@@ -141,6 +167,6 @@ def procedural_scene(seed: int, height: int, width: int, *, n_objects: int | Non
         "material": mat_l,
         "material_right": mat_r,
         "K": K,
-        "baseline": 0.1,
+        "baseline": baseline,
         "seed": int(seed),
     }

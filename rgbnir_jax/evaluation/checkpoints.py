@@ -21,6 +21,7 @@ import functools
 import pathlib
 from typing import Any, Callable
 
+from rgbnir_jax.checkpoint import read_metadata
 from rgbnir_jax.inference import DEMO_WEIGHTS, load_feature_fusion_model, load_image_fusion_model, load_stereo_model
 
 DEFAULT_CHECKPOINT_DIR = pathlib.Path("checkpoints")
@@ -31,7 +32,6 @@ PATTERNS = {
     "feature_fusion": ("model_feature_fusion*", "feature_fusion*"),
 }
 DEMO_KINDS = {"raft": "raft_stereo", "image_fusion": "image_fusion", "feature_fusion": "feature_fusion"}
-DEMO_NOTE = "; demo weights trained on procedural data (configs/demo_*.py), not the paper's"
 FLAGS = {"raft": "--raft-stereo", "image_fusion": "--image-fusion", "feature_fusion": "--feature-fusion"}
 
 
@@ -52,6 +52,38 @@ def find_checkpoint(folder, model: str) -> pathlib.Path | None:
 def is_demo(path) -> bool:
     """Whether `path` is one of the committed demo weights (trained on procedural data, not the paper's)."""
     return pathlib.Path(path).resolve() in {p.resolve() for p in DEMO_WEIGHTS.values()}
+
+
+def weights_label(path) -> str:
+    """What a learned row's weights are, for the tables: "; demo weights, trained here on 160 x 224 crops of
+    240 x 320 procedural scenes for 2000 steps (configs/demo_*.py), not the paper's" for the committed demo
+    weights, the training record `training.extract` stored for any other weights trained here, else ""."""
+    trained = read_metadata(path).get("trained") if path is not None else None
+    what = ""
+    if trained:
+        crop, frame = trained.get("crop"), trained.get("frame_size")
+        size = f" on {crop[0]} x {crop[1]} crops" if crop else ""
+        size += f" of {frame[0]} x {frame[1]} frames" if crop and frame else ""
+        what = f", trained here{size} ({trained.get('data', 'own data')}) for {trained.get('step', '?')} steps"
+    if path is not None and is_demo(path):
+        return f"; demo weights{what or ' trained on procedural data'} (configs/demo_*.py), not the paper's"
+    return f"; weights{what}" if what else ""
+
+
+def size_caveat(name: str, path, frame_size) -> str:
+    """A one-line caveat when the frames are much larger or smaller than the size `path`'s weights were trained
+    at (their frame size, else crop, from the training record; over 2x or under 0.5x in height or width), else
+    "" (also when the weights carry no record, e.g. the paper's)."""
+    trained = read_metadata(path).get("trained") if path is not None else None
+    size = trained and (trained.get("frame_size") or trained.get("crop"))
+    if not size:
+        return ""
+    ratios = [f / t for f, t in zip(frame_size, size)]
+    if all(0.5 <= r <= 2.0 for r in ratios):
+        return ""
+    return (f"caveat: {name}'s weights were trained at {size[0]} x {size[1]}, these frames are "
+            f"{frame_size[0]} x {frame_size[1]} ({max(ratios, key=lambda r: abs(r - 1)):.2g}x): expect weaker "
+            "results than at their own size")
 
 
 def resolve_checkpoints(folder=DEFAULT_CHECKPOINT_DIR, explicit: dict[str, Any] | None = None, *,

@@ -18,7 +18,7 @@ from .export import FusedExporter
 from .methods import LEARNED_FUSION_MODES, METHODS, MethodRunner, select_methods
 from .metrics import DEFAULT_MAX_DEPTH_M, depth_rule
 from .runner import CURRENT, FRAMES_FILE, evaluate, read_records
-from .sequence import ProceduralSequence
+from .sequence import DEFAULT_SIZE, ProceduralSequence
 
 DEFAULT_OUT = pathlib.Path("out/eval")
 
@@ -76,8 +76,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="learned image fusion: 'pair' fuses left and right in one batch, as the release does (its "
                    "batch norms use that batch's statistics; default); 'view' fuses each view alone")
     p.add_argument("--frames-per-condition", type=int, default=4, help="built-in sequence: scenes per lighting")
-    p.add_argument("--size", type=int, nargs=2, default=(120, 160), metavar=("H", "W"),
-                   help="built-in sequence: image size (default 120 160)")
+    p.add_argument("--size", type=int, nargs=2, default=DEFAULT_SIZE, metavar=("H", "W"),
+                   help=f"built-in sequence: image size (default {DEFAULT_SIZE[0]} {DEFAULT_SIZE[1]})")
     p.add_argument("--seed", type=int, default=0, help="built-in sequence: seed")
     p.add_argument("--max-frames", type=int, default=None, help="evaluate only the first N frames")
     p.add_argument("--export-fused", metavar="DIR", help="also write the fused images for COLMAP / YOLO tools")
@@ -155,6 +155,10 @@ def _evaluate(args) -> int:
         by_reason.setdefault(why, []).append(name)
     for why, names in by_reason.items():
         print(f"skipped {', '.join(names)}: {why}")
+    used = sorted(set().union(*(m.needs for m in runnable)) & set(found))
+    for line in dict.fromkeys(checkpoints.size_caveat(n, found[n], _frame_size(dataset)) for n in used):
+        if line:
+            print(line)
     if not runnable:
         print("eval.py: error: no method can run (see the reasons above)", file=sys.stderr)
         return 2
@@ -171,8 +175,8 @@ def _evaluate(args) -> int:
     records = [r for r in records if r.get("method") in names or r["kind"] == "bad_frame"]
     results = report.aggregate(records)
     counts = report.count_problems(records, len(dataset), skipped)
-    demo = {n for n, p in found.items() if checkpoints.is_demo(p)}
-    sources = {m.name: runner.source(m) + (checkpoints.DEMO_NOTE if m.needs & demo else "") for m in runnable}
+    sources = {m.name: runner.source(m) + "".join(dict.fromkeys(checkpoints.weights_label(found.get(n))
+                                                                 for n in sorted(m.needs))) for m in runnable}
     paper = report.paper_comparison(dataset)
     paths = report.write_report(args.out, results, counts, title=identity, sources=sources,
                                 max_depth_m=max_depth_m, paper=paper)
@@ -184,6 +188,25 @@ def _evaluate(args) -> int:
     pngs = [] if args.no_figures else figures.write_figures(args.out, results)
     _summary(results, counts, paths + pngs, exporter, time.perf_counter() - start, max_depth_m, paper[0])
     return 0
+
+
+SUMMARY_METRICS = ("disp_mae", "disp_bad1", "disp_bad3", "depth_mae", "depth_rmse", "delta1")
+
+
+def _print_table(header, rows) -> None:
+    widths = [max(len(r[i]) for r in [header] + rows) for i in range(len(header))]
+    for r in [header] + rows:
+        print("  " + "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths))))
+
+
+def _frame_size(dataset) -> tuple[int, int]:
+    """(H, W) of the dataset's frames: the built-in sequence's size, else the first frame's."""
+    size = getattr(dataset, "size", None)
+    if size is None and hasattr(dataset, "dataset"):
+        size = getattr(dataset.dataset, "size", None)
+    if size is None:
+        size = dataset[0]["rgb_left"].shape[:2]
+    return int(size[0]), int(size[1])
 
 
 def _benchmark_name(dataset) -> str:
@@ -213,7 +236,8 @@ def _summary(results, counts, paths, exporter, seconds: float, max_depth_m=DEFAU
         rules = sorted({v["bench_rule"] for v in overall if v.get("bench_rule")})
         shown = [("bench_epe", ""), ("bench_bad", "; ".join(rules))]
     else:
-        shown = [("depth_rmse" if any(v.get("depth_rmse") is not None for v in overall) else "disp_mae", "")]
+        lead = "disp_mae" if any(v.get("disp_mae") is not None for v in overall) else "depth_rmse"
+        shown = [(lead, "")]
     if any(v.get("depth_points") for v in overall):
         print(f"\ndepth rule: {depth_rule(max_depth_m)}")
         if paper:
@@ -223,9 +247,12 @@ def _summary(results, counts, paths, exporter, seconds: float, max_depth_m=DEFAU
         header, rows = report.table_rows(results, metric, with_source=False, paper=paper)
         title, unit, _ = report.TABLE_METRICS[metric]
         print(f"\n{title} ({note or unit}):")
-        widths = [max(len(r[i]) for r in [header] + rows) for i in range(len(header))]
-        for r in [header] + rows:
-            print("  " + "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths))))
+        _print_table(header, rows)
+    if "bench_epe" not in dict(shown):
+        header, rows = report.summary_rows(results.get("all", {}), SUMMARY_METRICS)
+        if rows:
+            print("\nall conditions together (EPE px, bad-1 / bad-3 shares, depth m, delta share):")
+            _print_table(header, rows)
     fails = {m: v for m, v in results.get("all", {}).items() if v.get("depth_fail")}
     if fails:
         what = "left out of the errors" if max_depth_m is None else "scored at the maximum depth"

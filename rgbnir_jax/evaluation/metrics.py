@@ -45,7 +45,7 @@ DISPARITY_KEYS = ("n", "sum_abs", "sum_sq", "n_lt1", "n_lt3", "n_lt5")
 DEPTH_KEYS = ("n", "sum_abs", "sum_sq", "n_d1", "n_d2", "n_d3", "n_fail", "n_points")  # n_points: no cap only
 DEFAULT_MAX_DEPTH_M = 80.0  # KITTI / Eigen et al. cap, monodepth2 evaluate_depth.py (module doc); a convention
 
-DISPARITY_METRICS = ("disp_mae", "disp_rmse", "disp_lt1", "disp_lt3", "disp_lt5")
+DISPARITY_METRICS = ("disp_mae", "disp_bad1", "disp_bad3", "disp_rmse", "disp_lt1", "disp_lt3", "disp_lt5")
 DEPTH_METRICS = ("depth_mae", "depth_rmse", "delta1", "delta2", "delta3", "depth_fail", "depth_failures",
                  "depth_points")
 
@@ -236,12 +236,15 @@ def pool_stats(stats: Iterable[Mapping]) -> dict:
 
 
 def finish_disparity(stats: Mapping) -> dict:
-    """`disp_mae`, `disp_rmse` (px), `disp_lt1/3/5` (share in 0..1) from (pooled) `disparity_stats`; NaN if n = 0."""
+    """`disp_mae` (the end-point error, EPE: mean |d - d_gt|), `disp_rmse` (px), `disp_lt1/3/5` (share of pixels
+    with an error under 1, 3, 5 px) and `disp_bad1/3` (the others: bad-1, bad-3), shares in 0..1, from (pooled)
+    `disparity_stats`; NaN if n = 0."""
     n = stats.get("n", 0)
     if n == 0:
         return {name: math.nan for name in DISPARITY_METRICS}
     return {"disp_mae": stats["sum_abs"] / n, "disp_rmse": math.sqrt(stats["sum_sq"] / n),
-            "disp_lt1": stats["n_lt1"] / n, "disp_lt3": stats["n_lt3"] / n, "disp_lt5": stats["n_lt5"] / n}
+            "disp_lt1": stats["n_lt1"] / n, "disp_lt3": stats["n_lt3"] / n, "disp_lt5": stats["n_lt5"] / n,
+            "disp_bad1": 1.0 - stats["n_lt1"] / n, "disp_bad3": 1.0 - stats["n_lt3"] / n}
 
 
 def finish_depth(stats: Mapping) -> dict:

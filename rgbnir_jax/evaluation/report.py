@@ -44,14 +44,16 @@ TABLE_METRICS = {  # name: (title, unit, digits)
                   "non-occluded where the benchmark says; lower is better", 3),
     "bench_bad": ("Bad pixels, the benchmark's threshold", "share: Middlebury error > 2 px, ETH3D > 1 px, KITTI "
                   "D1 > 3 px and > 5%; lower is better", 4),
-    "depth_rmse": ("Depth RMSE", "m, lower is better", 3), "depth_mae": ("Depth MAE", "m, lower is better", 3),
+    "disp_mae": ("Disparity EPE", "px, mean end-point error |d - d_gt| over the valid pixels; lower is better", 3),
+    "disp_bad1": ("Bad-1", "share of pixels with a disparity error of 1 px or more; lower is better", 3),
+    "disp_bad3": ("Bad-3", "share of pixels with a disparity error of 3 px or more; lower is better", 3),
+    "depth_mae": ("Depth MAE", "m, lower is better", 3), "depth_rmse": ("Depth RMSE", "m, lower is better", 3),
     "delta1": ("delta < 1.25", "share, higher is better", 3), "delta2": ("delta < 1.25^2", "share", 3),
     "delta3": ("delta < 1.25^3", "share", 3),
     "depth_fail": ("Depth failure rate", "share of LiDAR points with no valid predicted depth, scored at the "
                    "maximum depth; lower is better", 3),
     "depth_failures": ("Depth failures", "LiDAR points with no valid predicted depth, of `depth_points` in "
                        "results.json", 0),
-    "disp_mae": ("Disparity MAE", "px, lower is better", 3),
     "disp_rmse": ("Disparity RMSE", "px, lower is better", 3),
     "disp_lt1": ("Disparity error < 1 px", "share, higher is better", 3),
     "disp_lt3": ("Disparity error < 3 px", "share", 3), "disp_lt5": ("Disparity error < 5 px", "share", 3),
@@ -222,6 +224,22 @@ def table_rows(results: dict, metric: str, sources: dict[str, str] | None = None
     if with_source:
         header.append("source (variant)")
     return header, rows
+
+
+SUMMARY_NAMES = {"disp_mae": "EPE", "disp_bad1": "bad-1", "disp_bad3": "bad-3", "depth_mae": "depth MAE",
+                 "depth_rmse": "depth RMSE", "delta1": "delta<1.25"}
+
+
+def summary_rows(overall: dict, metric_names) -> tuple[list[str], list[list[str]]]:
+    """Header and rows of one table over all conditions: a row per method, a column per metric of
+    `metric_names` that some method has (`overall`: `results["all"]`)."""
+    shown = [m for m in metric_names if any(v.get(m) is not None for v in overall.values())]
+    if not shown:
+        return [], []
+    methods = [m for m in METHODS if m in overall] + sorted(set(overall) - set(METHODS))
+    rows = [[METHODS[m].label if m in METHODS else m]
+            + [_fmt(overall[m].get(k), TABLE_METRICS[k][2]) for k in shown] for m in methods]
+    return ["method"] + [SUMMARY_NAMES.get(k, k) for k in shown], rows
 
 
 def metric_unit(metric: str, max_depth_m=metrics.DEFAULT_MAX_DEPTH_M) -> str:

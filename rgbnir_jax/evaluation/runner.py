@@ -177,18 +177,18 @@ def frame_stats(pred: np.ndarray, frame: dict, max_depth_m: float = metrics.DEFA
 
 
 def _postfix(running: dict[str, dict], methods: list[Method]) -> str:
-    """Running pooled numbers for the progress bar, with their unit and metric: `raft-rgb 6.70 m RMSE` (depth
-    RMSE where there is LiDAR), else `raft-rgb 0.85 px MAE` (disparity MAE)."""
+    """Running pooled numbers for the progress bar, with their unit and metric: `raft-rgb 0.85 px EPE`
+    (disparity end-point error where there is dense ground truth), else `raft-rgb 6.70 m RMSE` (depth RMSE)."""
     out = []
     for m in methods[:5]:
         r = running.get(m.name)
         if not r:
             continue
-        if r["depth"]:
-            out.append(f"{m.name} {metrics.finish_depth(metrics.pool_stats(r['depth']))['depth_rmse']:.2f} m RMSE")
-        elif r["disparity"]:
+        if r["disparity"]:
             out.append(f"{m.name} "
-                       f"{metrics.finish_disparity(metrics.pool_stats(r['disparity']))['disp_mae']:.2f} px MAE")
+                       f"{metrics.finish_disparity(metrics.pool_stats(r['disparity']))['disp_mae']:.2f} px EPE")
+        elif r["depth"]:
+            out.append(f"{m.name} {metrics.finish_depth(metrics.pool_stats(r['depth']))['depth_rmse']:.2f} m RMSE")
     return ", ".join(out)
 
 

@@ -18,12 +18,15 @@ import jax
 import numpy as np
 
 from acquisition.synthetic import procedural_scene, render_stereo
-from rgbnir_jax.contract import CONDITIONS
+from rgbnir_jax.contract import CONDITIONS, SCENE_GEOMETRIES
+
+# 240 x 320: RAFT-Stereo's 1/8-scale features get 30 x 40 cells (issue 27: at 120 x 160 they had 15 x 20)
+DEFAULT_SIZE = (240, 320)
 
 
 @functools.lru_cache(maxsize=8)
-def _scene(seed: int, height: int, width: int) -> dict:
-    return procedural_scene(seed, height, width)
+def _scene(seed: int, height: int, width: int, geometry: str) -> dict:
+    return procedural_scene(seed, height, width, geometry=geometry)
 
 
 class ProceduralSequence:
@@ -36,10 +39,13 @@ class ProceduralSequence:
       seed: scene and noise seed.
       conditions: subset of `CONDITIONS` to render.
       lidar_points: LiDAR-like points per frame sampled from the ground truth (0: none).
+      geometry: "rig" (the released rig's focal length scaled to the width and its 133 mm baseline, layers at
+        1.2-30 m: `rgbnir_jax.contract.RIG_*`) or "toy" (disparities scaled to the width, fx = W, B = 0.1 m,
+        0.5-6 m: the sequence before issue 27).
     """
 
-    def __init__(self, frames_per_condition: int = 4, size=(120, 160), seed: int = 0,
-                 conditions=CONDITIONS, lidar_points: int = 2000):
+    def __init__(self, frames_per_condition: int = 4, size=DEFAULT_SIZE, seed: int = 0,
+                 conditions=CONDITIONS, lidar_points: int = 2000, geometry: str = "rig"):
         if int(frames_per_condition) < 1:
             raise ValueError(f"frames_per_condition must be >= 1, got {frames_per_condition!r}")
         if len(size) != 2 or min(int(s) for s in size) < 32:
@@ -47,6 +53,8 @@ class ProceduralSequence:
         bad = [c for c in conditions if c not in CONDITIONS]
         if bad or not conditions:
             raise ValueError(f"conditions must be a non-empty subset of {CONDITIONS}, got {conditions!r}")
+        if geometry not in SCENE_GEOMETRIES:
+            raise ValueError(f"geometry must be one of {SCENE_GEOMETRIES}, got {geometry!r}")
         if int(lidar_points) < 0:
             raise ValueError(f"lidar_points must be >= 0, got {lidar_points!r}")
         self.frames_per_condition = int(frames_per_condition)
@@ -54,6 +62,7 @@ class ProceduralSequence:
         self.seed = int(seed)
         self.conditions = tuple(conditions)
         self.lidar_points = int(lidar_points)
+        self.geometry = geometry
 
     def __len__(self) -> int:
         return self.frames_per_condition * len(self.conditions)
@@ -61,8 +70,9 @@ class ProceduralSequence:
     def describe(self) -> str:
         """One line naming the sequence (also its identity for resuming)."""
         h, w = self.size
+        rig = "" if self.geometry == "rig" else f", {self.geometry} geometry"
         return (f"procedural sequence: {self.frames_per_condition} scenes x {len(self.conditions)} conditions "
-                f"({', '.join(self.conditions)}), {h}x{w} px, seed {self.seed}")
+                f"({', '.join(self.conditions)}), {h}x{w} px, seed {self.seed}{rig}")
 
     def __getitem__(self, index: int) -> dict:
         if not -len(self) <= index < len(self):
@@ -71,7 +81,7 @@ class ProceduralSequence:
 
         condition = self.conditions[index // self.frames_per_condition]
         scene_index = index % self.frames_per_condition
-        scene = _scene(self.seed * 1000 + scene_index, *self.size)
+        scene = _scene(self.seed * 1000 + scene_index, *self.size, self.geometry)
         key = jax.random.fold_in(jax.random.fold_in(jax.random.key(self.seed), scene_index),
                                  CONDITIONS.index(condition))
         views = render_stereo(key, scene, condition)

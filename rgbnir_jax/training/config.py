@@ -16,7 +16,7 @@ import warnings
 
 import ml_collections
 
-from rgbnir_jax.contract import COMPUTE_DTYPES
+from rgbnir_jax.contract import COMPUTE_DTYPES, SCENE_GEOMETRIES
 from rgbnir_jax.data.pipeline import CROP_MODES
 from rgbnir_jax.data.released import SUPERVISION
 from rgbnir_jax.data.renders import RENDER_MODES
@@ -32,11 +32,13 @@ TASKS = KINDS  # one task per model kind (rgbnir_jax.inference.registry)
 
 
 def procedural_source(*, num_scenes: int = 64, height: int = 64, width: int = 96, seed: int = 0,
-                      render: bool = True, weight: float = 1.0) -> ml_collections.ConfigDict:
+                      render: bool = True, weight: float = 1.0, geometry: str = "toy") -> ml_collections.ConfigDict:
     """Procedural stereo scenes with exact dense disparity, rendered to RGB-NIR under the four conditions in
-    turn (`render=False`: NIR is the albedo's luminance, much faster)."""
+    turn (`render=False`: NIR is the albedo's luminance, much faster).  `geometry`: "toy" (disparities scaled
+    to the width) or "rig" (the released rig's focal length and baseline, depths in metres like the paper's
+    scenes: the default evaluation sequence's)."""
     return ml_collections.ConfigDict(dict(kind="procedural", num_scenes=num_scenes, height=height, width=width,
-                                          seed=seed, render=render, weight=weight))
+                                          seed=seed, render=render, weight=weight, geometry=geometry))
 
 
 def folder_source(root: str, *, supervision: str = "lidar", lidar: bool = False, lidar_to_camera: str = "",
@@ -163,6 +165,8 @@ def _check_source(spec, name: str) -> None:
     _check_keys(spec, SOURCES[spec.kind], name + ".")
     if spec.kind == "procedural" and min(spec.num_scenes, spec.height, spec.width) < 1:
         raise ValueError(f"config.{name}: num_scenes, height and width must be positive")
+    if spec.kind == "procedural" and spec.get("geometry", "toy") not in SCENE_GEOMETRIES:
+        raise ValueError(f"config.{name}.geometry must be one of {SCENE_GEOMETRIES}, got {spec.geometry!r}")
     if spec.kind == "folder" and not 0 < float(spec.get("fraction", 1.0)) <= 1:
         raise ValueError(f"config.{name}.fraction must be in (0, 1], got {spec.fraction}")
     if spec.kind == "folder" and spec.get("supervision", "lidar") not in SUPERVISION:

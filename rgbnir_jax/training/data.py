@@ -46,11 +46,12 @@ class ProceduralSource:
     seed gives the same items.  `source[i]` is pass 0's item."""
 
     def __init__(self, num_scenes: int, height: int, width: int, *, seed: int = 0, render: bool = True,
-                 render_policy: RenderPolicy | None = None):
+                 render_policy: RenderPolicy | None = None, geometry: str = "toy"):
         if num_scenes < 1:
             raise ValueError(f"num_scenes must be positive, got {num_scenes}")
         self.num_scenes, self.height, self.width, self.seed, self.render = num_scenes, height, width, seed, render
         self.render_policy = render_policy or RenderPolicy()
+        self.geometry = geometry
 
     def __len__(self) -> int:
         return self.num_scenes
@@ -58,7 +59,7 @@ class ProceduralSource:
     @functools.lru_cache(maxsize=4096)
     def scene(self, i: int) -> dict:
         """Scene i's geometry and albedo (`procedural_scene`), cached."""
-        return procedural_scene(self.seed * 100003 + int(i), self.height, self.width)
+        return procedural_scene(self.seed * 100003 + int(i), self.height, self.width, geometry=self.geometry)
 
     def __getitem__(self, i: int) -> dict:
         return self.at_epoch(i, 0)
@@ -205,7 +206,7 @@ def render_policy(data_cfg) -> RenderPolicy:
 
 def _one(spec, *, seed: int = 0, policy: RenderPolicy | None = None, clean_target: bool = False,
          name: str = "data.train"):
-    """A dataset from a spec: {'kind': 'procedural', num_scenes, height, width, seed, render} or
+    """A dataset from a spec: {'kind': 'procedural', num_scenes, height, width, seed, render, geometry} or
     {'kind': 'folder', 'root': path, 'supervision': 'lidar' | 'pseudo', 'lidar': bool, 'lidar_to_camera',
     'fraction'}.  Procedural renders take the spec's own seed, a SceneFlow folder's the run's `seed`.
     `clean_target`: the task needs the clean RGB, which folders in the released layout (captured or
@@ -213,7 +214,7 @@ def _one(spec, *, seed: int = 0, policy: RenderPolicy | None = None, clean_targe
     policy = policy or RenderPolicy()
     if spec.kind == "procedural":
         return ProceduralSource(spec.num_scenes, spec.height, spec.width, seed=spec.seed, render=spec.render,
-                                render_policy=policy)
+                                render_policy=policy, geometry=spec.get("geometry", "toy"))
     if spec.kind == "folder":
         if clean_target and detect_format(spec.root) != "sceneflow":
             raise ValueError(f"config.{name}: folder {spec.root!r} ({detect_format(spec.root)} layout) has no "
@@ -289,7 +290,8 @@ def describe_pipeline(data_cfg) -> list[str]:
 def _describe_source(spec) -> str:
     if spec.kind == "procedural":
         what = "rendered" if spec.render else "not rendered (NIR = luminance)"
-        return f"procedural scenes ({spec.num_scenes}, {spec.height} x {spec.width}, {what})"
+        rig = ", the rig's geometry" if spec.get("geometry", "toy") == "rig" else ""
+        return f"procedural scenes ({spec.num_scenes}, {spec.height} x {spec.width}{rig}, {what})"
     fraction = float(spec.get("fraction", 1.0))
     return f"folder {spec.root}" + (f" (first {fraction:g})" if fraction != 1.0 else "")
 

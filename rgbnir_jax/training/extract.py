@@ -23,6 +23,7 @@ from rgbnir_jax.checkpoint import save_variables
 from rgbnir_jax.checkpoint.saving import check_target
 from rgbnir_jax.cli import run_command
 from rgbnir_jax.training.config import architecture
+from rgbnir_jax.training.data import describe_pipeline
 
 
 def extract(workdir, out, *, step: int | None = None, half: bool = False, overwrite: bool = False) -> pathlib.Path:
@@ -54,8 +55,18 @@ def extract(workdir, out, *, step: int | None = None, half: bool = False, overwr
         kind, config = "image_fusion", None
     else:
         kind, config = cfg.task, dataclasses.asdict(architecture(cfg))
-    return save_variables(out, variables, {"kind": kind, "config": config, "step": int(step)}, half=half,
-                          overwrite=overwrite)
+    meta = {"kind": kind, "config": config, "step": int(step), "trained": training_record(cfg, int(step))}
+    return save_variables(out, variables, meta, half=half, overwrite=overwrite)
+
+
+def training_record(cfg, step: int) -> dict:
+    """What the weights were trained on, kept in their metadata (eval.py's labels and size caveats): the crop
+    (H, W), the first source's frame size (H, W) where it has one (procedural scenes), a one-line description
+    of the sources, and the step."""
+    first = cfg.data.train
+    frame = [int(first.height), int(first.width)] if first.kind == "procedural" else None
+    return {"crop": [int(v) for v in cfg.data.crop], "frame_size": frame, "step": int(step),
+            "data": describe_pipeline(cfg.data)[0].removeprefix("source: ")}
 
 
 def main(argv=None) -> int:

@@ -1,0 +1,34 @@
+r"""The feature-fusion model recipe (configs/feature_fusion.py: its freezing, schedule and losses), started from
+the RAFT-Stereo of configs/ordering_raft_stereo.py and trained on its data (`rgbnir_jax.training.ordering_recipe`:
+the rig's geometry, 240 x 320 renders under the four lighting conditions, crops 160 x 224).  The third model of
+`python -m rgbnir_jax.experiments.ordering`, trained as
+`train.py --config configs/ordering_feature_fusion.py --workdir out/ordering/feature_fusion`, its weights extracted to
+`out/ordering/weights/feature_fusion.npz` (float16).
+
+Departures from the recipe for a CPU demo: learning rate 2e-4 (the release's 1e-5 barely moves in a few hundred
+steps), float32, batch 4, 4 iterations per volume (8 GRU updates, as its RAFT-Stereo trains), no real
+LiDAR frames (so the photometric auxiliary covers every sample, not the real ones only).
+"""
+
+from rgbnir_jax.training.config import base_config
+from rgbnir_jax.training.ordering_recipe import ARCHITECTURE, ordering_data
+
+
+def get_config():
+    c = base_config("feature_fusion")
+    c.model.update(dict(ARCHITECTURE, fusion="bAFF", schedule=("fusion", "nir"), valid_iters=6))
+    c.init_checkpoint = "out/ordering/weights/raft_stereo.npz"  # the first model's weights
+    c.frozen = (r"^fnet/", r"^update_block/", r"^cnet/.*/norm\d/", r"/\w+_bn\d/")  # as configs/feature_fusion.py
+    c.memory.per_image_encoder = True  # fnet is frozen: one image at a time
+    c.loss.weighting = "paper"  # configs/feature_fusion.py
+    c.train_iters = 4  # x 2 volumes
+    c.num_steps = 1200
+    c.batch_size = 4
+    c.log_every = 20
+    c.checkpoint_every = 100
+    c.keep_checkpoints = 2
+    c.optim.learning_rate = 2e-4
+    c.loss.photometric_weight = 0.1
+    c.loss.photometric_samples = "all"  # no real frames here
+    ordering_data(c, seed=1)
+    return c

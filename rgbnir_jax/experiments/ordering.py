@@ -1,0 +1,160 @@
+"""`python -m rgbnir_jax.experiments.ordering [--out out/ordering] [--publish]`: the paper's result in miniature.
+
+The paper's claim (Table 1, real test set): learned RGB-NIR stereo beats RGB-only and classical stereo in the dark,
+feature fusion < learned image fusion < RAFT-Stereo on RGB.  This command trains (or resumes) the three demo models
+on the project's own renders (`configs/demo_raft_stereo.py`, `demo_image_fusion.py`, `demo_feature_fusion.py`; data
+and architecture in `rgbnir_jax.training.ordering_recipe`), in order, since the image fusion runs through the trained
+RAFT-Stereo and the feature-fusion model starts from it, then evaluates them beside SGBM on the default evaluation
+sequence (`ProceduralSequence()`: 4 scenes x 4 lighting conditions, 240 x 320, the rig's geometry) and checks the
+two claims of issue 27 (`claims`).
+
+Files under `--out` (one writer at a time, `cli.folder_lock`):
+- `ordering.json`: the three resolved training configs and the evaluation's settings; a rerun with other settings
+  is refused with one line saying what differs, unless `--fresh` (which removes what this command wrote).
+- `<model>/`: the training run (`train.py`'s workdir: checkpoints, metrics.jsonl; it resumes exactly);
+  `weights/<model>.npz`: its weights (float16), rewritten from the final checkpoint.
+- `eval/`: the evaluation's records (resume too) and `results.md`; `table.md`, `table.json`: the table and the
+  claims; `ordering.png`: the training curves and the EPE per condition.
+`--publish` copies the three weights to `checkpoints/demo/` (the committed demo weights) afterwards.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import shutil
+import sys
+
+from rgbnir_jax.cli import run_command
+from rgbnir_jax.cli.folder_lock import hold_folder
+from rgbnir_jax.contract import CONDITIONS
+from rgbnir_jax.evaluation.checkpoints import load_models
+from rgbnir_jax.evaluation.methods import MethodRunner, select_methods
+from rgbnir_jax.evaluation.report import aggregate
+from rgbnir_jax.evaluation.runner import evaluate
+from rgbnir_jax.evaluation.sequence import ProceduralSequence
+from rgbnir_jax.experiments.ablations import _differences, _settings, load_config
+from rgbnir_jax.experiments.ordering_report import claims, write_figure, write_table
+from rgbnir_jax.inference import DEMO_WEIGHTS
+from rgbnir_jax.training.extract import extract
+from rgbnir_jax.training.loop import train
+
+PROG = "python -m rgbnir_jax.experiments.ordering"
+REPO = pathlib.Path(__file__).resolve().parents[2]
+MODELS = ("raft_stereo", "image_fusion", "feature_fusion")  # in training order
+CONFIGS = {m: REPO / "configs" / f"ordering_{m}.py" for m in MODELS}
+EVAL_KEYS = {"raft_stereo": "raft", "image_fusion": "image_fusion", "feature_fusion": "feature_fusion"}
+METHODS = ("raft-rgb", "raft-learned", "feature-fusion", "sgbm-rgb", "sgbm-nir", "sgbm-channel-sum", "sgbm-learned")
+STATE_FILE = "ordering.json"
+
+
+def model_configs(out: pathlib.Path, *, quick: bool = False, progress: bool = True) -> dict:
+    """The three training configs: the demo configs with the image fusion's frozen RAFT-Stereo and the feature
+    fusion's start set to this run's RAFT-Stereo weights (`out/weights/raft_stereo.npz`).  `quick`: a smoke test
+    (2 steps, batch 1, 64 x 96 crops of 8 scenes of 96 x 128, no SceneFlow frames)."""
+    raft_weights = str(out / "weights" / "raft_stereo.npz")
+    configs = {}
+    for model in MODELS:
+        c = load_config(CONFIGS[model])
+        if model == "image_fusion":
+            c.image_fusion.stereo_checkpoint = raft_weights
+        if model == "feature_fusion":
+            c.init_checkpoint = raft_weights
+        if quick:
+            c.num_steps, c.batch_size, c.train_iters, c.checkpoint_every, c.log_every = 2, 1, 2, 2, 1
+            c.data.train.update(num_scenes=8, height=96, width=128)
+            c.data.mixed, c.data.crop = [], (64, 96)
+        c.progress = progress
+        configs[model] = c
+    return configs
+
+
+def eval_settings(quick: bool = False) -> dict:
+    """The evaluation: the default sequence (4 scenes per condition, 240 x 320, seed 0, the rig's geometry), each
+    model at its own inference iterations; `quick`: 1 scene per condition at 96 x 128."""
+    return {"frames_per_condition": 1 if quick else 4, "size": [96, 128] if quick else None, "seed": 0,
+            "methods": list(METHODS)}
+
+
+def prepare_out(out: pathlib.Path, state: dict, fresh: bool) -> None:
+    """Record `state` in `out/ordering.json`, refusing an earlier record with other settings unless `fresh`."""
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / STATE_FILE
+    if fresh:
+        for name in (*MODELS, "weights", "eval"):
+            shutil.rmtree(out / name, ignore_errors=True)
+        for name in (STATE_FILE, "table.md", "table.json", "ordering.png"):
+            (out / name).unlink(missing_ok=True)
+    if path.exists():
+        diffs = _differences(json.loads(path.read_text()), state)
+        if diffs:
+            shown = "; ".join(diffs[:3]) + (f"; and {len(diffs) - 3} more" if len(diffs) > 3 else "")
+            raise ValueError(f"out: {out} holds a run made with other settings ({shown}); pass --fresh to start "
+                             "over, or another --out")
+    path.write_text(json.dumps(state, indent=1))
+
+
+def train_model(out: pathlib.Path, model: str, config) -> pathlib.Path:
+    """Train (or resume) `model` in `out/<model>` to its last step; returns its weights, `out/weights/<model>.npz`."""
+    work = out / model
+    if not (work / "checkpoints" / str(config.num_steps)).is_dir():  # the final checkpoint: training is done
+        print(f"{model}: training in {work} ({config.num_steps} steps; rerun to resume)", file=sys.stderr)
+        train(config, work)
+    (out / "weights").mkdir(exist_ok=True)
+    return extract(work, out / "weights" / f"{model}.npz", half=True, overwrite=True)
+
+
+def evaluate_models(out: pathlib.Path, weights: dict, settings: dict, *, progress: bool) -> dict:
+    """Evaluate the trained models and SGBM on the sequence of `settings`; returns `aggregate`'s table."""
+    models, _ = load_models({EVAL_KEYS[m]: p for m, p in weights.items()}, set(EVAL_KEYS.values()))
+    size = {"size": tuple(settings["size"])} if settings["size"] else {}
+    sequence = ProceduralSequence(settings["frames_per_condition"], seed=settings["seed"], **size)
+    records = evaluate(sequence, MethodRunner(models), select_methods(settings["methods"]), out / "eval",
+                       identity=sequence.describe(), progress=progress,
+                       say=lambda line: print(line, file=sys.stderr))
+    return aggregate(records)
+
+
+def run(out, *, quick: bool = False, fresh: bool = False, publish: bool = False, progress: bool = True) -> dict:
+    """Run the experiment into `out` (module doc); returns the claims (`ordering_report.claims`)."""
+    out = pathlib.Path(out)
+    configs = model_configs(out, quick=quick, progress=progress)
+    settings = eval_settings(quick)
+    with hold_folder(out, "ordering"):
+        prepare_out(out, {"models": {m: _settings(c) for m, c in configs.items()}, "eval": settings}, fresh)
+        weights = {m: train_model(out, m, configs[m]) for m in MODELS}
+        results = evaluate_models(out, weights, settings, progress=progress)
+        checked = claims(results)
+        print(write_table(out, results, checked, configs))
+        write_figure(out, results, {m: out / m / "metrics.jsonl" for m in MODELS})
+    if publish:
+        for model, path in weights.items():
+            shutil.copyfile(path, DEMO_WEIGHTS[model])
+            print(f"published {path} -> {DEMO_WEIGHTS[model]}", file=sys.stderr)
+    return checked
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    p.add_argument("--out", default="out/ordering", help="output folder (default %(default)s)")
+    p.add_argument("--publish", action="store_true", help="copy the trained weights to checkpoints/demo/ afterwards")
+    p.add_argument("--quick", action="store_true", help="a smoke test: 2 steps per model, 96 x 128 frames")
+    p.add_argument("--fresh", action="store_true", help="discard what an earlier run wrote into --out")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--debug", action="store_true", help="full tracebacks")
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+
+    def body() -> int:
+        run(args.out, quick=args.quick, fresh=args.fresh, publish=args.publish, progress=not args.no_progress)
+        return 0
+    return run_command(PROG, body, debug=args.debug,
+                       interrupted=lambda: f"rerun the same command to resume into {args.out}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

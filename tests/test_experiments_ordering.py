@@ -1,0 +1,70 @@
+"""The ordering experiment (issue 27): its claims on hand-made results, its refusal of other settings, and
+its configs, which must train the models the evaluation's default sequence is scored with."""
+
+import json
+
+import pytest
+
+from rgbnir_jax.experiments import ordering
+from rgbnir_jax.experiments.ordering_report import claims, write_table
+from rgbnir_jax.training.config import validate
+from rgbnir_jax.training.ordering_recipe import ARCHITECTURE, SIZE
+from rgbnir_jax.evaluation.sequence import DEFAULT_SIZE
+
+
+def _results(epe: dict) -> dict:
+    """aggregate()'s layout from {condition: {method: epe}}."""
+    table = {c: {m: {"disp_mae": v, "disp_bad1": v / 10, "disp_bad3": v / 20} for m, v in row.items()}
+             for c, row in epe.items()}
+    table["all"] = {m: {"disp_mae": sum(epe[c][m] for c in epe) / len(epe)} for m in next(iter(epe.values()))}
+    return table
+
+
+GOOD = {"raft-rgb": 1.0, "raft-learned": 0.8, "feature-fusion": 0.6, "sgbm-rgb": 5.0, "sgbm-nir": 1.5,
+        "sgbm-channel-sum": 1.4, "sgbm-learned": 1.2}
+
+
+def test_claims_hold_when_learned_beat_sgbm_and_the_dark_order_is_the_papers():
+    checked = claims(_results({"day": dict(GOOD), "night": dict(GOOD), "dark-indoor": dict(GOOD)}))["claims"]
+    assert len(checked) == 3 * 3 + 2 and all(c["holds"] for c in checked)
+
+
+def test_claims_name_each_failure():
+    night = dict(GOOD, **{"feature-fusion": 1.3})  # worse than SGBM on the learned fusion (1.2) and the rest
+    checked = claims(_results({"day": dict(GOOD), "night": night}))["claims"]
+    failed = {(c["claim"], c["condition"]) for c in checked if not c["holds"]}
+    assert failed == {("feature-fusion beats sgbm-nir / sgbm-channel-sum / sgbm-learned", "night"),
+                      ("feature-fusion < raft-learned < raft-rgb", "night")}
+    missing = claims(_results({"night": {k: v for k, v in GOOD.items() if k != "raft-learned"}}))["claims"]
+    assert not [c for c in missing if c["claim"].startswith("feature-fusion <")][0]["holds"]
+
+
+def test_table_lists_every_method_and_claim(tmp_path):
+    results = _results({"day": dict(GOOD), "night": dict(GOOD)})
+    checked = claims(results)
+    configs = ordering.model_configs(tmp_path, quick=True, progress=False)
+    text = write_table(tmp_path, results, checked, configs)
+    assert text.count("| yes |") == len(checked["claims"])
+    assert "| SGBM on NIR | 1.50 | 1.50 | 1.50 |" in text
+    assert json.loads((tmp_path / "table.json").read_text())["claims"] == checked["claims"]
+
+
+def test_a_rerun_with_other_settings_is_refused(tmp_path):
+    ordering.prepare_out(tmp_path, {"eval": {"seed": 0}}, fresh=False)
+    ordering.prepare_out(tmp_path, {"eval": {"seed": 0}}, fresh=False)  # the same: fine
+    with pytest.raises(ValueError, match="other settings.*seed"):
+        ordering.prepare_out(tmp_path, {"eval": {"seed": 1}}, fresh=False)
+    ordering.prepare_out(tmp_path, {"eval": {"seed": 1}}, fresh=True)
+
+
+def test_configs_train_at_the_evaluation_scale(tmp_path):
+    assert SIZE == DEFAULT_SIZE
+    configs = ordering.model_configs(tmp_path)
+    for name, c in configs.items():
+        validate(c, check_paths=False)
+        assert (c.data.train.height, c.data.train.width) == SIZE and c.data.train.geometry == "rig"
+        assert {k: c.model[k] for k in ("hidden_dims", "n_downsample", "n_gru_layers")} == \
+            {k: ARCHITECTURE[k] for k in ("hidden_dims", "n_downsample", "n_gru_layers")}
+    raft = str(tmp_path / "weights" / "raft_stereo.npz")
+    assert configs["image_fusion"].image_fusion.stereo_checkpoint == raft
+    assert configs["feature_fusion"].init_checkpoint == raft
