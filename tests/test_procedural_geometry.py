@@ -54,4 +54,6 @@ def test_default_sequence_uses_the_rig():
     calibration = ProceduralSequence(1, (48, 64), conditions=("night",), lidar_points=10)[0]["calibration"]
     assert calibration["fx"] == pytest.approx(RIG_FOCAL_PER_WIDTH * 64)
     assert calibration["baseline_m"] == RIG_BASELINE_M
-    assert "toy geometry" in ProceduralSequence(1, (48, 64), geometry="toy").describe()
+    assert "48x64 px, the rig's geometry, seed 0" in ProceduralSequence(1, (48, 64)).describe()
+    # the toy geometry's line is the one the sequence had before, so earlier results are recognised as its own
+    assert ProceduralSequence(1, (48, 64), geometry="toy").describe().endswith("48x64 px, seed 0")

@@ -70,9 +70,11 @@ class ProceduralSequence:
     def describe(self) -> str:
         """One line naming the sequence (also its identity for resuming)."""
         h, w = self.size
-        rig = "" if self.geometry == "rig" else f", {self.geometry} geometry"
+        # "toy" keeps the line the sequence had before the rig's geometry, so that results made with it are
+        # recognised (and those of the rig's are not mistaken for them)
+        rig = ", the rig's geometry" if self.geometry == "rig" else ""
         return (f"procedural sequence: {self.frames_per_condition} scenes x {len(self.conditions)} conditions "
-                f"({', '.join(self.conditions)}), {h}x{w} px, seed {self.seed}{rig}")
+                f"({', '.join(self.conditions)}), {h}x{w} px{rig}, seed {self.seed}")
 
     def __getitem__(self, index: int) -> dict:
         if not -len(self) <= index < len(self):

@@ -117,7 +117,7 @@ def run_variant(folder: pathlib.Path, variant: av.Variant, config, budget: av.Bu
     model_path = extract(work, folder / "model.npz", overwrite=True)
     model = load_feature_fusion_model(str(model_path))
     sequence = ProceduralSequence(budget.eval_frames, budget.eval_size, seed=budget.eval_seed,
-                                  conditions=budget.eval_conditions)
+                                  conditions=budget.eval_conditions, geometry="toy")  # the scenes it trains on
     runner = MethodRunner({"feature_fusion": model}, feature_fusion_iters=budget.eval_iters)
     records = evaluate(sequence, runner, select_methods("feature-fusion"), folder / "eval",
                        identity=sequence.describe(), progress=progress, say=lambda line: print(line, file=sys.stderr))
