@@ -117,7 +117,7 @@ def test_the_bar_says_what_compiles_names_its_units_and_ends_its_line_before_an_
     err = capsys.readouterr().err
     assert "eval: sgbm-ycbcr (compiling for 48 x 64)" in err  # a jnp fusion's first call at this size
     assert "eval: sgbm-rgb (compiling" not in err  # OpenCV only: nothing to compile
-    assert re.search(r"sgbm-rgb \d+\.\d\d m RMSE, sgbm-nir \d+\.\d\d m RMSE", err), err  # not "=6.70m"
+    assert re.search(r"sgbm-rgb \d+\.\d\d px EPE, sgbm-nir \d+\.\d\d px EPE", err), err  # not "=0.84px"
     with pytest.raises(KeyboardInterrupt):
         evaluate(sequence, CountingRunner(crash_at=4), METHODS, tmp_path / "stop", identity="seq", progress=True)
     assert capsys.readouterr().err.endswith("\n")  # the bar's line is ended: the interrupt message stays visible
