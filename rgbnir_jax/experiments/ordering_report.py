@@ -14,6 +14,8 @@ from __future__ import annotations
 import json
 import pathlib
 
+import numpy as np
+
 from rgbnir_jax.contract import CONDITIONS
 
 __all__ = ["claims", "write_table", "write_figure", "LEARNED", "DARK"]
@@ -94,7 +96,6 @@ def write_figure(out: pathlib.Path, results: dict, metrics_files: dict) -> pathl
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
     fig, (left, right) = plt.subplots(1, 2, figsize=(12, 4.2))
     for model, path in metrics_files.items():
