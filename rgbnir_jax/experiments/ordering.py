@@ -15,7 +15,8 @@ Files under `--out` (one writer at a time, `cli.folder_lock`):
   `weights/<model>.npz`: its weights (float16), rewritten from the final checkpoint.
 - `eval/`: the evaluation's records (resume too) and `results.md`; `table.md`, `table.json`: the table and the
   claims; `ordering.png`: the training curves and the EPE per condition.
-`--publish` copies the three weights to `checkpoints/demo/` (the committed demo weights) afterwards.
+`--publish` copies the three weights to `checkpoints/demo/` (the committed demo weights) afterwards, with
+`check.json` (`ordering_report.demo_check`: the README's numbers for them, which a test recomputes).
 """
 
 from __future__ import annotations
@@ -28,14 +29,13 @@ import sys
 
 from rgbnir_jax.cli import run_command
 from rgbnir_jax.cli.folder_lock import hold_folder
-from rgbnir_jax.contract import CONDITIONS
 from rgbnir_jax.evaluation.checkpoints import load_models
 from rgbnir_jax.evaluation.methods import MethodRunner, select_methods
 from rgbnir_jax.evaluation.report import aggregate
 from rgbnir_jax.evaluation.runner import evaluate
-from rgbnir_jax.evaluation.sequence import ProceduralSequence
+from rgbnir_jax.evaluation.sequence import DEFAULT_SIZE, ProceduralSequence
 from rgbnir_jax.experiments.ablations import _differences, _settings, load_config
-from rgbnir_jax.experiments.ordering_report import claims, write_figure, write_table
+from rgbnir_jax.experiments.ordering_report import claims, demo_check, write_figure, write_table
 from rgbnir_jax.inference import DEMO_WEIGHTS
 from rgbnir_jax.training.extract import extract
 from rgbnir_jax.training.loop import train
@@ -47,6 +47,7 @@ CONFIGS = {m: REPO / "configs" / f"ordering_{m}.py" for m in MODELS}
 EVAL_KEYS = {"raft_stereo": "raft", "image_fusion": "image_fusion", "feature_fusion": "feature_fusion"}
 METHODS = ("raft-rgb", "raft-learned", "feature-fusion", "sgbm-rgb", "sgbm-nir", "sgbm-channel-sum", "sgbm-learned")
 STATE_FILE = "ordering.json"
+DEMO_CHECK = DEMO_WEIGHTS["raft_stereo"].parent / "check.json"  # the numbers tests/test_demo_weights.py recomputes
 
 
 def model_configs(out: pathlib.Path, *, quick: bool = False, progress: bool = True) -> dict:
@@ -105,15 +106,16 @@ def train_model(out: pathlib.Path, model: str, config) -> pathlib.Path:
     return extract(work, out / "weights" / f"{model}.npz", half=True, overwrite=True)
 
 
-def evaluate_models(out: pathlib.Path, weights: dict, settings: dict, *, progress: bool) -> dict:
-    """Evaluate the trained models and SGBM on the sequence of `settings`; returns `aggregate`'s table."""
+def evaluate_models(out: pathlib.Path, weights: dict, settings: dict, *, progress: bool) -> tuple[list, dict]:
+    """Evaluate the trained models and SGBM on the sequence of `settings`; returns the per-frame records and
+    `aggregate`'s table."""
     models, _ = load_models({EVAL_KEYS[m]: p for m, p in weights.items()}, set(EVAL_KEYS.values()))
     size = {"size": tuple(settings["size"])} if settings["size"] else {}
     sequence = ProceduralSequence(settings["frames_per_condition"], seed=settings["seed"], **size)
     records = evaluate(sequence, MethodRunner(models), select_methods(settings["methods"]), out / "eval",
                        identity=sequence.describe(), progress=progress,
                        say=lambda line: print(line, file=sys.stderr))
-    return aggregate(records)
+    return records, aggregate(records)
 
 
 def run(out, *, quick: bool = False, fresh: bool = False, publish: bool = False, progress: bool = True) -> dict:
@@ -124,7 +126,7 @@ def run(out, *, quick: bool = False, fresh: bool = False, publish: bool = False,
     with hold_folder(out, "ordering"):
         prepare_out(out, {"models": {m: _settings(c) for m, c in configs.items()}, "eval": settings}, fresh)
         weights = {m: train_model(out, m, configs[m]) for m in MODELS}
-        results = evaluate_models(out, weights, settings, progress=progress)
+        records, results = evaluate_models(out, weights, settings, progress=progress)
         checked = claims(results)
         print(write_table(out, results, checked, configs))
         write_figure(out, results, {m: out / m / "metrics.jsonl" for m in MODELS})
@@ -132,6 +134,10 @@ def run(out, *, quick: bool = False, fresh: bool = False, publish: bool = False,
         for model, path in weights.items():
             shutil.copyfile(path, DEMO_WEIGHTS[model])
             print(f"published {path} -> {DEMO_WEIGHTS[model]}", file=sys.stderr)
+        sequence = {"frames_per_condition": settings["frames_per_condition"],
+                    "size": settings["size"] or list(DEFAULT_SIZE), "seed": settings["seed"]}
+        check = demo_check(records, results, sequence, made_by=f"{PROG} --publish")
+        DEMO_CHECK.write_text(json.dumps(check, indent=1) + "\n")
     return checked
 
 

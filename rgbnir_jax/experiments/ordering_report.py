@@ -7,6 +7,9 @@ EPE (px, lower is better):
    (RGB and NIR in) against the best SGBM on an input made from both sensors (NIR, channel sum, learned fusion);
 2. in the dark (night, dark indoor): feature fusion < learned image fusion < RAFT-Stereo on RGB, the paper's
    ordering (Table 1, real test set, depth RMSE 6.747 < 7.567 < 8.943 m).
+
+`demo_check` is what `--publish` stores beside the demo weights (`checkpoints/demo/check.json`): the numbers the
+README shows for them and one frame's, which `tests/test_demo_weights.py` recomputes from the weights.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ import numpy as np
 
 from rgbnir_jax.contract import CONDITIONS
 
-__all__ = ["claims", "write_table", "write_figure", "LEARNED", "DARK"]
+__all__ = ["claims", "write_table", "write_figure", "demo_check", "LEARNED", "DARK"]
 
 LEARNED = ("raft-rgb", "raft-learned", "feature-fusion")
 SGBM_RIVALS = {"raft-rgb": ("sgbm-rgb",), "raft-learned": ("sgbm-learned",),
@@ -118,3 +121,22 @@ def write_figure(out: pathlib.Path, results: dict, metrics_files: dict) -> pathl
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+CHECK_FRAMES = ("night-000",)  # the frame the weights test recomputes (tests/test_demo_weights.py)
+CHECK_METHODS = LEARNED
+
+
+def demo_check(records: list[dict], results: dict, sequence: dict, *, made_by: str) -> dict:
+    """`checkpoints/demo/check.json`'s content: the learned methods' EPE per condition over the whole sequence
+    (the README's table of the demo weights, from `results`) and on `CHECK_FRAMES` (from the eval's per-frame
+    `records`), which the weights test recomputes.  `sequence`: the `ProceduralSequence` arguments."""
+    frames = {}
+    for r in records:
+        if r.get("kind") == "result" and r["frame_id"] in CHECK_FRAMES and r["method"] in CHECK_METHODS:
+            stats = r["disparity"]
+            frames.setdefault(r["frame_id"], {})[r["method"]] = stats["sum_abs"] / stats["n"]
+    table = {m: {c: _epe(results, c, m) for c in (*CONDITIONS, "all") if _epe(results, c, m) is not None}
+             for m in CHECK_METHODS if m in results.get("all", {})}
+    return {"made_by": made_by, "sequence": sequence, "metric": "disparity EPE (px)", "frames": frames,
+            "table": table}
