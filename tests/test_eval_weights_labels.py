@@ -18,9 +18,9 @@ def _weights(tmp_path, trained=TRAINED):
 
 def test_label_says_where_weights_were_trained(tmp_path):
     label = checkpoints.weights_label(_weights(tmp_path))
-    assert label == ("; weights, trained here on 160 x 224 crops of 240 x 320 frames (procedural scenes (4096, "
-                     "240 x 320, the rig's geometry, rendered)) for 2000 steps")
-    assert checkpoints.weights_label(_weights(tmp_path / "b", trained=None)) == ""  # e.g. the paper's file
+    assert label == ("; weights w.npz, trained here on 160 x 224 crops of 240 x 320 frames (procedural scenes "
+                     "(4096, 240 x 320, the rig's geometry, rendered)) for 2000 steps")
+    assert checkpoints.weights_label(_weights(tmp_path / "b", trained=None)) == "; weights w.npz"  # e.g. a .pth
     assert checkpoints.weights_label(None) == ""
 
 

@@ -57,7 +57,8 @@ def is_demo(path) -> bool:
 def weights_label(path) -> str:
     """What a learned row's weights are, for the tables: "; demo weights, trained here on 160 x 224 crops of
     240 x 320 procedural scenes for 2000 steps (configs/demo_*.py), not the paper's" for the committed demo
-    weights, the training record `training.extract` stored for any other weights trained here, else ""."""
+    weights; "; weights NAME" and, for weights trained here, the training record `training.extract` stored,
+    for any other file (e.g. "; weights model_feature_fusion.pth"); "" for no path."""
     trained = read_metadata(path).get("trained") if path is not None else None
     what = ""
     if trained:
@@ -65,9 +66,11 @@ def weights_label(path) -> str:
         size = f" on {crop[0]} x {crop[1]} crops" if crop else ""
         size += f" of {frame[0]} x {frame[1]} frames" if crop and frame else ""
         what = f", trained here{size} ({trained.get('data', 'own data')}) for {trained.get('step', '?')} steps"
-    if path is not None and is_demo(path):
+    if path is None:
+        return ""
+    if is_demo(path):
         return f"; demo weights{what or ' trained on procedural data'} (configs/demo_*.py), not the paper's"
-    return f"; weights{what}" if what else ""
+    return f"; weights {pathlib.Path(path).name}{what}"
 
 
 def size_caveat(name: str, path, frame_size) -> str:
