@@ -68,3 +68,15 @@ def test_configs_train_at_the_evaluation_scale(tmp_path):
     raft = str(tmp_path / "weights" / "raft_stereo.npz")
     assert configs["image_fusion"].image_fusion.stereo_checkpoint == raft
     assert configs["feature_fusion"].init_checkpoint == raft
+
+
+@pytest.mark.slow  # three trainings and an evaluation: minutes
+def test_quick_run_end_to_end(tmp_path):
+    checked = ordering.run(tmp_path, quick=True, progress=False)
+    assert len(checked["claims"]) == 3 * 4 + 2
+    for name in ("table.md", "table.json", "ordering.png", "ordering.json"):
+        assert (tmp_path / name).exists(), name
+    assert sorted(p.name for p in (tmp_path / "weights").iterdir()) == [
+        "feature_fusion.npz", "image_fusion.npz", "raft_stereo.npz"]
+    again = ordering.run(tmp_path, quick=True, progress=False)  # everything reused: the same claims
+    assert again == checked
