@@ -37,3 +37,23 @@ def test_size_caveat_only_far_from_the_training_size(tmp_path):
     assert line.startswith("caveat: raft's weights were trained at 240 x 320, these frames are 540 x 720 (2.2x)")
     assert "0.4x" in checkpoints.size_caveat("raft", path, (96, 128))
     assert checkpoints.size_caveat("raft", _weights(tmp_path / "b", trained=None), (540, 720)) == ""
+
+
+def test_training_record_reads_a_runs_json_config():
+    """extract's record from `config.json` as the run wrote it (its list of mixed sources holds plain dicts)."""
+    import json
+
+    import ml_collections
+
+    from rgbnir_jax.training.config import base_config, folder_source, procedural_source
+    from rgbnir_jax.training.extract import training_record
+
+    c = base_config("raft_stereo")
+    c.data.train = procedural_source(num_scenes=8, height=240, width=320, geometry="rig")
+    c.data.mixed = [procedural_source(num_scenes=8, height=240, width=320, weight=0.9),
+                    folder_source("data/sceneflow", weight=0.1)]
+    c.data.crop = (160, 224)
+    record = training_record(ml_collections.ConfigDict(json.loads(c.to_json())), 2000)
+    assert record["crop"] == [160, 224] and record["frame_size"] == [240, 320] and record["step"] == 2000
+    assert record["data"].startswith("procedural scenes (8, 240 x 320, the rig's geometry, rendered)")
+    assert record["data"].endswith("folder data/sceneflow")

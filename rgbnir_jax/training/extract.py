@@ -63,10 +63,12 @@ def training_record(cfg, step: int) -> dict:
     """What the weights were trained on, kept in their metadata (eval.py's labels and size caveats): the crop
     (H, W), the first source's frame size (H, W) where it has one (procedural scenes), a one-line description
     of the sources, and the step."""
-    first = cfg.data.train
+    data = ml_collections.ConfigDict(cfg.data.to_dict())
+    data.mixed = [ml_collections.ConfigDict(dict(s)) for s in data.get("mixed") or []]  # JSON: plain dicts in lists
+    first = data.train
     frame = [int(first.height), int(first.width)] if first.kind == "procedural" else None
-    return {"crop": [int(v) for v in cfg.data.crop], "frame_size": frame, "step": int(step),
-            "data": describe_pipeline(cfg.data)[0].removeprefix("source: ")}
+    return {"crop": [int(v) for v in data.crop], "frame_size": frame, "step": int(step),
+            "data": describe_pipeline(data)[0].removeprefix("source: ")}
 
 
 def main(argv=None) -> int:
