@@ -84,8 +84,10 @@ class CompiledModel:
         (first, _), first_batch = self.images[0], batches[0]
         for (name, _), batch in zip(self.images[1:], batches[1:]):
             check_same_shape(first_batch, batch, first, name, channels_may_differ=True)
-        # one dtype into the compiled program, so uint8 and float inputs share it
-        return [jnp.asarray(b, jnp.float32) for b in batches]
+        # one dtype into the compiled program, so uint8 and float inputs share it; host arrays convert on the host
+        # (an eager jnp conversion is one more program to compile, or to load, per input dtype and shape)
+        return [np.asarray(b, np.float32) if isinstance(b, np.ndarray) else jnp.asarray(b, jnp.float32)
+                for b in batches]
 
     def _run(self, values, init=None, **static) -> jax.Array:
         program = compiled_program(self.kind, self.config, **self._options, **static)
