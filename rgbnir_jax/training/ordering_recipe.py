@@ -6,8 +6,8 @@ Data: procedural scenes with the released rig's geometry (focal length 1.2 W, 13
 lighting conditions in turn (a fresh render per epoch: the paper's dynamic augmentation), plus the SceneFlow
 sample frames of `$RGBNIR_SHARED/data/sceneflow_sampler` (else ../shared; left out when absent) rendered the
 same way, 1 item in 10.  Crops 160 x 224 of the renders: the evaluation's scale, a smaller window.
-Architecture: hidden 64, features at 1/8 (n_downsample 3: 30 x 40 cells at 240 x 320; at 1/4 a frame took 2.9x
-the time, docs/performance.md), 2 GRU levels, 4 correlation levels of radius 4, separate feature and context
+Architecture: hidden 64, features at 1/8 (n_downsample 3: 30 x 40 cells at 240 x 320; 1/4 would put the default
+evaluation over its time budget, docs/performance.md "Sizing the ordering models"), 2 GRU levels, 4 correlation levels of radius 4, separate feature and context
 encoders (the feature-fusion model starts from it, and shares its fnet with HSVNet's start).
 """
 
