@@ -54,20 +54,24 @@ def is_demo(path) -> bool:
     return pathlib.Path(path).resolve() in {p.resolve() for p in DEMO_WEIGHTS.values()}
 
 
+def training_record(path) -> dict:
+    """The training record `training.extract` stored in weights trained here ({} for other weights or no path)."""
+    return (read_metadata(path).get("trained") or {}) if path is not None else {}
+
+
 def weights_label(path) -> str:
     """What a learned row's weights are, for the tables: "; demo weights, trained here on 160 x 224 crops of
-    240 x 320 procedural scenes for 2000 steps (configs/demo_*.py), not the paper's" for the committed demo
-    weights; "; weights NAME" and, for weights trained here, the training record `training.extract` stored,
-    for any other file (e.g. "; weights model_feature_fusion.pth"); "" for no path."""
-    trained = read_metadata(path).get("trained") if path is not None else None
-    what = ""
+    240 x 320 frames (...) for 2000 steps (configs/demo_*.py), not the paper's" for the committed demo weights;
+    "; weights NAME" for any other file (e.g. "; weights model_feature_fusion.pth"), with the training record
+    when they were trained here; "" for no path."""
+    if path is None:
+        return ""
+    trained, what = training_record(path), ""
     if trained:
         crop, frame = trained.get("crop"), trained.get("frame_size")
         size = f" on {crop[0]} x {crop[1]} crops" if crop else ""
         size += f" of {frame[0]} x {frame[1]} frames" if crop and frame else ""
         what = f", trained here{size} ({trained.get('data', 'own data')}) for {trained.get('step', '?')} steps"
-    if path is None:
-        return ""
     if is_demo(path):
         return f"; demo weights{what or ' trained on procedural data'} (configs/demo_*.py), not the paper's"
     return f"; weights {pathlib.Path(path).name}{what}"
@@ -77,8 +81,8 @@ def size_caveat(name: str, path, frame_size) -> str:
     """A one-line caveat when the frames are much larger or smaller than the size `path`'s weights were trained
     at (their frame size, else crop, from the training record; over 2x or under 0.5x in height or width), else
     "" (also when the weights carry no record, e.g. the paper's)."""
-    trained = read_metadata(path).get("trained") if path is not None else None
-    size = trained and (trained.get("frame_size") or trained.get("crop"))
+    trained = training_record(path)
+    size = trained.get("frame_size") or trained.get("crop")
     if not size:
         return ""
     ratios = [f / t for f, t in zip(frame_size, size)]

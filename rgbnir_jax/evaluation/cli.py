@@ -155,7 +155,7 @@ def _evaluate(args) -> int:
         by_reason.setdefault(why, []).append(name)
     for why, names in by_reason.items():
         print(f"skipped {', '.join(names)}: {why}")
-    used = sorted(set().union(*(m.needs for m in runnable)) & set(found))
+    used = sorted(set().union(*(m.needs for m in runnable)) & set(found)) if len(dataset) else []
     for line in dict.fromkeys(checkpoints.size_caveat(n, found[n], _frame_size(dataset)) for n in used):
         if line:
             print(line)
