@@ -155,8 +155,9 @@ def _evaluate(args) -> int:
         by_reason.setdefault(why, []).append(name)
     for why, names in by_reason.items():
         print(f"skipped {', '.join(names)}: {why}")
-    used = sorted(set().union(*(m.needs for m in runnable)) & set(found)) if len(dataset) else []
-    for line in dict.fromkeys(checkpoints.size_caveat(n, found[n], _frame_size(dataset)) for n in used):
+    used = sorted(set().union(*(m.needs for m in runnable)) & set(found))
+    size = _frame_size(dataset) if used and len(dataset) else None
+    for line in dict.fromkeys(checkpoints.size_caveat(n, found[n], size) for n in used if size):
         if line:
             print(line)
     if not runnable:
