@@ -14,7 +14,7 @@ from rgbnir_jax.models.config import ALTER_OPTIONS
 
 
 def test_variants_cover_the_papers_ablations(tmp_path):
-    c = ab.load_config()
+    c = ab.load_config(av.BASE_CONFIG)
     by_name = {v.name: v for v in av.variants("schedules")}
     assert list(by_name) == ["Fusion", "Origin", "Mixed", "Nir"]
     for name, v in by_name.items():

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import importlib.util
 import json
 import pathlib
 import shutil
@@ -36,23 +35,13 @@ from rgbnir_jax.evaluation.report import aggregate
 from rgbnir_jax.evaluation.runner import evaluate
 from rgbnir_jax.evaluation.sequence import ProceduralSequence
 from rgbnir_jax.experiments import ablations_variants as av
+from rgbnir_jax.experiments.recorded import config_settings, differences, load_config
 from rgbnir_jax.inference.loading import load_feature_fusion_model
 from rgbnir_jax.training.extract import extract
 from rgbnir_jax.training.loop import train
 
 STATE_FILE, RESULT_FILE = "ablation.json", "result.json"
 PROG = "python -m rgbnir_jax.experiments.ablations"
-
-
-def load_config(path: str | pathlib.Path = av.BASE_CONFIG):
-    """`get_config()` of the config file at `path` (as `train.py --config` reads it)."""
-    path = pathlib.Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"config: {path} does not exist")
-    spec = importlib.util.spec_from_file_location(f"ablation_config_{path.stem}", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.get_config()
 
 
 def variant_config(variant: av.Variant, budget: av.Budget, base: str | pathlib.Path = av.BASE_CONFIG,
@@ -63,18 +52,6 @@ def variant_config(variant: av.Variant, budget: av.Budget, base: str | pathlib.P
     variant.apply(c)
     c.progress = progress
     return c
-
-
-def _settings(config) -> dict:
-    settings = json.loads(config.to_json_best_effort())
-    settings.pop("progress", None)  # does not change numbers
-    return settings
-
-
-def _differences(old, new, prefix="") -> list[str]:
-    if isinstance(old, dict) and isinstance(new, dict):
-        return [d for k in sorted(set(old) | set(new)) for d in _differences(old.get(k), new.get(k), f"{prefix}{k}.")]
-    return [] if old == new else [f"{prefix.rstrip('.')}: {old!r} -> {new!r}"]
 
 
 def prepare_out(out: pathlib.Path, state: dict, fresh: bool) -> None:
@@ -92,11 +69,11 @@ def prepare_out(out: pathlib.Path, state: dict, fresh: bool) -> None:
     recorded = {}
     if path.exists():
         old = json.loads(path.read_text())
-        diffs = _differences({k: old.get(k) for k in ("ablation", "budget")},
+        diffs = differences({k: old.get(k) for k in ("ablation", "budget")},
                              {k: state[k] for k in ("ablation", "budget")})
         recorded = old.get("variants", {})
         for name in sorted(set(recorded) & set(state["variants"])):
-            diffs += _differences(recorded[name], state["variants"][name], f"{name}.")
+            diffs += differences(recorded[name], state["variants"][name], f"{name}.")
         if diffs:
             shown = "; ".join(diffs[:3]) + (f"; and {len(diffs) - 3} more" if len(diffs) > 3 else "")
             raise ValueError(f"out: {out} holds results made with other settings ({shown}); pass --fresh to "
@@ -187,7 +164,7 @@ def run(ablation: str, out, *, quick: bool = False, names: list[str] | None = No
     out = pathlib.Path(out)
     with hold_folder(out, "ablations"):
         prepare_out(out, {"ablation": ablation, "budget": dataclasses.asdict(budget),
-                          "variants": {n: _settings(c) for n, c in configs.items()}}, fresh)
+                          "variants": {n: config_settings(c) for n, c in configs.items()}}, fresh)
         results = []
         for v in tqdm(chosen, desc=ablation, unit="variant", disable=not progress, dynamic_ncols=True):
             done = out / v.name / RESULT_FILE

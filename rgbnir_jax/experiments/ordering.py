@@ -34,7 +34,7 @@ from rgbnir_jax.evaluation.methods import MethodRunner, select_methods
 from rgbnir_jax.evaluation.report import aggregate
 from rgbnir_jax.evaluation.runner import evaluate
 from rgbnir_jax.evaluation.sequence import DEFAULT_SIZE, ProceduralSequence
-from rgbnir_jax.experiments.ablations import _differences, _settings, load_config
+from rgbnir_jax.experiments.recorded import config_settings, differences, load_config
 from rgbnir_jax.experiments.ordering_report import claims, demo_check, write_figure, write_table
 from rgbnir_jax.inference import DEMO_WEIGHTS
 from rgbnir_jax.training.extract import extract
@@ -71,7 +71,7 @@ def model_configs(out: pathlib.Path, *, quick: bool = False, progress: bool = Tr
     return configs
 
 
-def eval_settings(quick: bool = False) -> dict:
+def evalconfig_settings(quick: bool = False) -> dict:
     """The evaluation: the default sequence (4 scenes per condition, 240 x 320, seed 0, the rig's geometry), each
     model at its own inference iterations; `quick`: 1 scene per condition at 96 x 128."""
     return {"frames_per_condition": 1 if quick else 4, "size": [96, 128] if quick else None, "seed": 0,
@@ -88,7 +88,7 @@ def prepare_out(out: pathlib.Path, state: dict, fresh: bool) -> None:
         for name in (STATE_FILE, "table.md", "table.json", "ordering.png"):
             (out / name).unlink(missing_ok=True)
     if path.exists():
-        diffs = _differences(json.loads(path.read_text()), state)
+        diffs = differences(json.loads(path.read_text()), state)
         if diffs:
             shown = "; ".join(diffs[:3]) + (f"; and {len(diffs) - 3} more" if len(diffs) > 3 else "")
             raise ValueError(f"out: {out} holds a run made with other settings ({shown}); pass --fresh to start "
@@ -122,9 +122,9 @@ def run(out, *, quick: bool = False, fresh: bool = False, publish: bool = False,
     """Run the experiment into `out` (module doc); returns the claims (`ordering_report.claims`)."""
     out = pathlib.Path(out)
     configs = model_configs(out, quick=quick, progress=progress)
-    settings = eval_settings(quick)
+    settings = evalconfig_settings(quick)
     with hold_folder(out, "ordering"):
-        prepare_out(out, {"models": {m: _settings(c) for m, c in configs.items()}, "eval": settings}, fresh)
+        prepare_out(out, {"models": {m: config_settings(c) for m, c in configs.items()}, "eval": settings}, fresh)
         weights = {m: train_model(out, m, configs[m]) for m in MODELS}
         records, results = evaluate_models(out, weights, settings, progress=progress)
         checked = claims(results)

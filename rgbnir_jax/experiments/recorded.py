@@ -1,0 +1,36 @@
+"""What the experiment commands record in their output folder and compare on a rerun: a config file's
+`get_config()`, a training config's settings (what changes numbers), and the differences between two records
+(one line each, so that a rerun with other settings is refused saying what differs)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import pathlib
+
+__all__ = ["load_config", "config_settings", "differences"]
+
+
+def load_config(path):
+    """`get_config()` of the config file at `path` (as `train.py --config` reads it)."""
+    path = pathlib.Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"config: {path} does not exist")
+    spec = importlib.util.spec_from_file_location(f"experiment_config_{path.stem}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.get_config()
+
+
+def config_settings(config) -> dict:
+    """A training config as JSON-able settings, without `progress` (which does not change numbers)."""
+    settings = json.loads(config.to_json_best_effort())
+    settings.pop("progress", None)
+    return settings
+
+
+def differences(old, new, prefix: str = "") -> list[str]:
+    """`key.path: old -> new` for every leaf where two nested dicts differ."""
+    if isinstance(old, dict) and isinstance(new, dict):
+        return [d for k in sorted(set(old) | set(new)) for d in differences(old.get(k), new.get(k), f"{prefix}{k}.")]
+    return [] if old == new else [f"{prefix.rstrip('.')}: {old!r} -> {new!r}"]
