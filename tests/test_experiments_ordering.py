@@ -57,6 +57,17 @@ def test_a_rerun_with_other_settings_is_refused(tmp_path):
     ordering.prepare_out(tmp_path, {"eval": {"seed": 1}}, fresh=True)
 
 
+def test_a_quick_run_is_never_published(tmp_path):
+    with pytest.raises(ValueError, match="--publish"):
+        ordering.run(tmp_path, quick=True, publish=True, progress=False)
+    assert not list(tmp_path.iterdir())  # refused before anything was written
+
+
+def test_eval_settings_are_the_default_sequence():
+    assert ordering.eval_settings() == {"frames_per_condition": 4, "size": None, "seed": 0,
+                                        "methods": list(ordering.METHODS)}
+
+
 def test_configs_train_at_the_evaluation_scale(tmp_path):
     assert SIZE == DEFAULT_SIZE
     configs = ordering.model_configs(tmp_path)

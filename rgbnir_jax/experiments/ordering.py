@@ -51,7 +51,7 @@ DEMO_CHECK = DEMO_WEIGHTS["raft_stereo"].parent / "check.json"  # the numbers te
 
 
 def model_configs(out: pathlib.Path, *, quick: bool = False, progress: bool = True) -> dict:
-    """The three training configs: the demo configs with the image fusion's frozen RAFT-Stereo and the feature
+    """The three training configs: configs/ordering_*.py with the image fusion's frozen RAFT-Stereo and the feature
     fusion's start set to this run's RAFT-Stereo weights (`out/weights/raft_stereo.npz`).  `quick`: a smoke test
     (2 steps, batch 1, 64 x 96 crops of 8 scenes of 96 x 128, no SceneFlow frames)."""
     raft_weights = str(out / "weights" / "raft_stereo.npz")
@@ -71,7 +71,7 @@ def model_configs(out: pathlib.Path, *, quick: bool = False, progress: bool = Tr
     return configs
 
 
-def evalconfig_settings(quick: bool = False) -> dict:
+def eval_settings(quick: bool = False) -> dict:
     """The evaluation: the default sequence (4 scenes per condition, 240 x 320, seed 0, the rig's geometry), each
     model at its own inference iterations; `quick`: 1 scene per condition at 96 x 128."""
     return {"frames_per_condition": 1 if quick else 4, "size": [96, 128] if quick else None, "seed": 0,
@@ -120,9 +120,11 @@ def evaluate_models(out: pathlib.Path, weights: dict, settings: dict, *, progres
 
 def run(out, *, quick: bool = False, fresh: bool = False, publish: bool = False, progress: bool = True) -> dict:
     """Run the experiment into `out` (module doc); returns the claims (`ordering_report.claims`)."""
+    if publish and quick:
+        raise ValueError("--publish: a --quick run's weights are a smoke test, not demo weights")
     out = pathlib.Path(out)
     configs = model_configs(out, quick=quick, progress=progress)
-    settings = evalconfig_settings(quick)
+    settings = eval_settings(quick)
     with hold_folder(out, "ordering"):
         prepare_out(out, {"models": {m: config_settings(c) for m, c in configs.items()}, "eval": settings}, fresh)
         weights = {m: train_model(out, m, configs[m]) for m in MODELS}
