@@ -143,5 +143,13 @@ def test_cpu_formulations_follow_the_cpu_features(tmp_path):
     assert machine.cpu_features.__wrapped__(str(with_amx)) == machine.CPUFeatures(True, True, "Some Xeon")
     assert machine.cpu_features.__wrapped__(str(without)) == machine.CPUFeatures(False, True, "Some EPYC")
     assert machine.cpu_features.__wrapped__(str(tmp_path / "missing")) == machine.CPUFeatures()
+    zen = "vendor_id\t: AuthenticAMD\ncpu family\t: {}\nmodel name\t: AMD EPYC\nflags\t\t: avx512f avx512_bf16\n"
+    for family, pays in ((25, False), (26, True)):  # Zen 4 (half-width bfloat16 dot products), Zen 5
+        (tmp_path / "zen").write_text(zen.format(family) + "\nprocessor\t: 1\ncpu family\t: 99\n")
+        features = machine.cpu_features.__wrapped__(str(tmp_path / "zen"))
+        assert (features.vendor, features.family) == ("AuthenticAMD", family)  # the first processor's
+        assert machine.bf16_products_pay(features) is pays
+    assert machine.bf16_products_pay(machine.CPUFeatures(True, True, "Some Xeon"))
+    assert not machine.bf16_products_pay(machine.CPUFeatures(False, True, "Some Xeon", "GenuineIntel", 6))
     assert "matrix products" in kernel_set("cpu", bf16_products=True).formulation
     assert "XLA's own" in kernel_set("cpu", bf16_products=False).formulation

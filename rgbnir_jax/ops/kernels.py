@@ -13,7 +13,7 @@ Sets (`kernel_set(name)`):
   "cpu"  the CPU backend's formulations (`ops.cpu_conv`, `ops.cpu_norms`, `ops.cpu_gru`): gradients
          written by hand that stay on XLA's fast CPU kernels inside the refinement loop's scan, residuals
          stored compactly; bfloat16 convolutions as matrix products only where the CPU multiplies bfloat16
-         matrices fast (AMX, `ops.machine.cpu_features`).
+         matrices fast (AMX or Zen 5, `ops.machine.bf16_products_pay`).
   "auto" "cpu" when the computation runs on the CPU backend, else "xla".
 
 Every set computes the same values and gradients up to floating-point rounding.
@@ -26,7 +26,7 @@ import functools
 from typing import Callable
 
 from rgbnir_jax.ops import cpu_conv, cpu_gru, cpu_norms, xla
-from rgbnir_jax.ops.machine import backend, cpu_features
+from rgbnir_jax.ops.machine import backend, bf16_products_pay, cpu_features
 
 KERNEL_SETS = ("auto", "xla", "cpu")
 
@@ -61,7 +61,7 @@ XLA = Kernels("xla", "lax operations, JAX's autodiff", xla.conv, xla.add_bias, x
 @functools.lru_cache(maxsize=None)
 def _cpu(bf16_products: bool) -> Kernels:
     conv = functools.partial(_cpu_conv, bf16_products=bf16_products)
-    formulation = ("hand-written gradients; bfloat16 convolutions as matrix products (AMX)" if bf16_products
+    formulation = ("hand-written gradients; bfloat16 convolutions as matrix products" if bf16_products
                    else "hand-written gradients; XLA's own convolutions")
     return Kernels("cpu", formulation, conv, cpu_norms.add_bias, cpu_norms.instance_norm, cpu_gru.gru_gates,
                    cpu_gru.gru_blend, bf16_products)
@@ -79,7 +79,8 @@ def kernel_set(name: "str | Kernels" = "auto", *, bf16_products: bool | None = N
     """The `Kernels` called `name` ("auto", "xla" or "cpu"; a `Kernels` is returned as it is).
 
     "auto" is "cpu" on the CPU backend (`ops.machine.backend()`), else "xla".  `bf16_products` (the "cpu"
-    set's bfloat16 matrix-product convolutions) defaults to whether the CPU has AMX; the xla set has none.
+    set's bfloat16 matrix-product convolutions) defaults to whether they pay on this CPU
+    (`ops.machine.bf16_products_pay`); the xla set has none.
     """
     if isinstance(name, Kernels):
         return name
@@ -89,4 +90,4 @@ def kernel_set(name: "str | Kernels" = "auto", *, bf16_products: bool | None = N
         name = "cpu" if backend() == "cpu" else "xla"
     if name == "xla":
         return XLA
-    return _cpu(cpu_features().amx if bf16_products is None else bool(bf16_products))
+    return _cpu(bf16_products_pay(cpu_features()) if bf16_products is None else bool(bf16_products))
