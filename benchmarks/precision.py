@@ -1,13 +1,13 @@
-"""`python -m benchmarks.precision [--rounds N] [--large] [--quick]`: which precision and kernel formulations are fastest on
-this machine, against what `compute_dtype="auto"` and `kernels="auto"` pick here.
+"""`python -m benchmarks.precision [--rounds N] [--large] [--quick]`: the fastest precision and kernel formulations
+on this machine, against what `compute_dtype="auto"` and `kernels="auto"` pick here.
 
 Times, interleaved (every candidate once per round, `--rounds` rounds, medians; compilation first and apart):
 RAFT-Stereo inference (the released standard architecture, 256 x 352, 12 iterations, batch 1) and the
 feature-fusion train step (configs/feature_fusion.py, 160 x 352 crop, 4 iterations, batch 1), each in float32
 and in bfloat16, with the `xla` kernels and the `cpu` kernels with and without the bfloat16 matrix-product
-convolutions (the formulation the `cpu` set takes on CPUs with AMX).  `--large`: issue 25's sizes (RAFT-Stereo
-544 x 736 / 32 iterations, the step at 320 x 720 / 6), three candidates each (float32 `cpu`, bfloat16 `xla`,
-bfloat16 `cpu` with the matrix products).  Prints one table and auto's picks; the
+convolutions (the formulation the `cpu` set takes where `ops.machine.bf16_products_pay`).  `--large`: issue
+25's sizes (RAFT-Stereo 544 x 736 / 32 iterations, the step at 320 x 720 / 6), three candidates each (float32
+`cpu`, bfloat16 `xla`, bfloat16 `cpu` with the matrix products).  Prints one table and auto's picks; the
 results go to docs/performance.md ("Precision and formulations per CPU").
 """
 

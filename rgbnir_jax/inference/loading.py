@@ -216,7 +216,7 @@ def load_stereo_model(source: Source = None, config: RAFTStereoConfig | None = N
       config: the architecture; by default the released standard one, or the realtime one when the
         checkpoint has the realtime model's shared backbone.
       compute_dtype: 'float32', 'bfloat16' or 'auto' (bfloat16 where it is faster: an accelerator, a CPU
-        with AMX).  kernels: 'auto', 'xla' or 'cpu' (`rgbnir_jax.ops`; the same values either way).
+        with AMX or AMD Zen 5).  kernels: 'auto', 'xla' or 'cpu' (`rgbnir_jax.ops`; the same values either way).
     Raises:
       CheckpointMismatchError (a ValueError): the tensors do not fit `config` (counts, the first keys, and
         which model the checkpoint looks like).

@@ -88,7 +88,7 @@ def base_config(task: str) -> ml_collections.ConfigDict:
     c.frozen = ()                     # regexes of parameter paths that do not train
     c.trainable = ()                  # if given, only matching parameters train
     c.compute_dtype = "float32"       # bfloat16: mixed precision (float32 parameters and losses); auto: bfloat16
-                                      # where it is faster (an accelerator, a CPU with AMX), else float32
+                                      # where it is faster (an accelerator, AMX, Zen 5), else float32
     c.kernels = "auto"                # the kernel set (rgbnir_jax.ops): auto = cpu on the CPU backend, else xla
     # memory knobs, the same values: fnet one image at a time (for a frozen fnet), the precision of the frozen
     # encoders' full-resolution layers ("float32" or "compute"), the feature fusion recomputed in the backward
