@@ -103,7 +103,7 @@ def _checkpoint_keys(node, prefix: str = ""):
 
 def resolve_checkpoint_paths(config, *, check: bool = False) -> None:
     """A relative checkpoint path that is not there from the current folder but is in the project (the demo
-    configs' `checkpoints/demo/...`) is made absolute, with a note; with `check`, one that is in neither
+    configs' `checkpoints/small/...`) is made absolute, with a note; with `check`, one that is in neither
     place is an error (ValueError naming the key), so `--check` catches what training would fail on."""
     for section, key, path in _checkpoint_keys(config):
         value = pathlib.Path(getattr(section, key))

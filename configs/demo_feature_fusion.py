@@ -1,12 +1,12 @@
-r"""Demo weights: the feature-fusion model recipe (configs/feature_fusion.py: its freezing, schedule and losses)
+r"""The small demo models (checkpoints/small/): the feature-fusion model recipe (configs/feature_fusion.py: its freezing, schedule and losses)
 at demo size, started from the demo RAFT-Stereo and trained on procedural RGB-NIR scenes rendered under the
 four lighting conditions.  Departures from the recipe for a CPU demo: learning rate 3e-4 (the release's 1e-5
 barely moves in 300 steps), float32, batch 4, 40 x 72 crops, no real LiDAR frames (so the photometric auxiliary
 covers every sample, not the real ones only).
 
     python train.py --config configs/demo_feature_fusion.py --workdir out/demo_feature_fusion \
-        --config.init_checkpoint=checkpoints/demo/raft_stereo.npz
-    python -m rgbnir_jax.training.extract out/demo_feature_fusion checkpoints/demo/feature_fusion.npz --half --overwrite
+        --config.init_checkpoint=checkpoints/small/raft_stereo.npz
+    python -m rgbnir_jax.training.extract out/demo_feature_fusion checkpoints/small/feature_fusion.npz --half --overwrite
 """
 
 from rgbnir_jax.training.config import base_config, procedural_source
@@ -16,7 +16,7 @@ def get_config():
     c = base_config("feature_fusion")
     c.model.update(dict(hidden_dims=(32, 32, 32), n_downsample=3, n_gru_layers=1, corr_levels=2, corr_radius=4,
                         fusion="bAFF", schedule=("fusion", "nir"), valid_iters=4))
-    c.init_checkpoint = "checkpoints/demo/raft_stereo.npz"
+    c.init_checkpoint = "checkpoints/small/raft_stereo.npz"
     c.frozen = (r"^fnet/", r"^update_block/", r"^cnet/.*/norm\d/", r"/\w+_bn\d/")  # as configs/feature_fusion.py
     c.memory.per_image_encoder = True  # fnet is frozen: one image at a time
     c.train_iters = 2  # x 2 volumes

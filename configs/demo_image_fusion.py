@@ -1,12 +1,12 @@
-r"""Demo weights: HSVNet trained as configs/image_fusion.py trains it (photometric loss to the clean RGB the
+r"""The small demo models (checkpoints/small/): HSVNet trained as configs/image_fusion.py trains it (photometric loss to the clean RGB the
 rendered frame came from, plus the disparity loss through the frozen demo RAFT-Stereo), at demo size on
 procedural scenes rendered under the four lighting conditions.  Departures for a CPU demo: the encoder trains
 too (fresh: the demo RAFT-Stereo's fnet works at 1/8 scale, HSVNet's at 1/4), both views in the photometric
 loss (as the committed weights were trained), learning rate 1e-3, float32, batch 4, 40 x 72 crops, 60 steps.
 
     python train.py --config configs/demo_image_fusion.py --workdir out/demo_image_fusion \
-        --config.image_fusion.stereo_checkpoint=checkpoints/demo/raft_stereo.npz
-    python -m rgbnir_jax.training.extract out/demo_image_fusion checkpoints/demo/image_fusion.npz --half --overwrite
+        --config.image_fusion.stereo_checkpoint=checkpoints/small/raft_stereo.npz
+    python -m rgbnir_jax.training.extract out/demo_image_fusion checkpoints/small/image_fusion.npz --half --overwrite
 """
 
 from rgbnir_jax.training.config import base_config, procedural_source
@@ -16,7 +16,7 @@ def get_config():
     c = base_config("image_fusion")
     c.model.update(dict(hidden_dims=(32, 32, 32), n_downsample=3, n_gru_layers=1, corr_levels=2, corr_radius=4,
                         shared_backbone=False))  # the demo RAFT-Stereo's architecture
-    c.image_fusion.stereo_checkpoint = "checkpoints/demo/raft_stereo.npz"
+    c.image_fusion.stereo_checkpoint = "checkpoints/small/raft_stereo.npz"
     c.image_fusion.image_weight = 150.0  # configs/image_fusion.py (the release's weights)
     c.image_fusion.start = "checkpoint"  # fresh HSVNet (init_checkpoint empty): the demo RAFT's fnet is 1/8-scale
     c.image_fusion.photometric = "paper"  # configs/image_fusion.py

@@ -1,9 +1,9 @@
-"""Demo weights: a small RAFT-Stereo trained on the project's procedural RGB stereo scenes (checkpoints/demo/).
-Not the paper's weights (those come from RAFT-Stereo's and the authors' releases); a model that runs
-everywhere, so that `python eval.py` and `rgbnir-stereo` show learned methods out of the box.
+"""The small demo models (checkpoints/small/, the demo weights before issue 27's configs/ordering_*.py): a small
+RAFT-Stereo trained on the project's procedural RGB stereo scenes, quick to train and to run, which the
+ablations (`rgbnir_jax.experiments.ablations`) and the recipe tests start from.  Not the paper's weights.
 
     python train.py --config configs/demo_raft_stereo.py --workdir out/demo_raft_stereo
-    python -m rgbnir_jax.training.extract out/demo_raft_stereo checkpoints/demo/raft_stereo.npz --half --overwrite
+    python -m rgbnir_jax.training.extract out/demo_raft_stereo checkpoints/small/raft_stereo.npz --half --overwrite
 
 The feature-fusion demo starts from it, so it has its own feature encoder (no shared backbone).
 """

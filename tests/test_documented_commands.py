@@ -348,7 +348,7 @@ def test_train_mistakes_are_one_line_and_exit_2(capsys):
 
 
 def test_a_demo_config_run_from_another_folder_finds_its_checkpoint(tmp_path, capsys, monkeypatch):
-    """The demo configs' `checkpoints/demo/...` is the project's; a missing checkpoint fails `--check`."""
+    """The demo configs' `checkpoints/small/...` is the project's; a missing checkpoint fails `--check`."""
     import importlib.util
 
     spec = importlib.util.spec_from_file_location("train_command", REPO / "train.py")
@@ -358,7 +358,7 @@ def test_a_demo_config_run_from_another_folder_finds_its_checkpoint(tmp_path, ca
     config = str(REPO / "configs" / "demo_feature_fusion.py")
     assert train.main(["train.py", "--config", config, "--workdir", "w", "--check"]) == 0
     err = capsys.readouterr().err
-    assert f"using {REPO / 'checkpoints' / 'demo' / 'raft_stereo.npz'}" in err, err
+    assert f"using {REPO / 'checkpoints' / 'small' / 'raft_stereo.npz'}" in err, err
     assert train.main(["train.py", "--config", config, "--workdir", "w", "--check",
                        "--config.init_checkpoint=no/such.npz"]) == 2
     err = capsys.readouterr().err.strip().splitlines()

@@ -8,7 +8,7 @@ encoder, GRU and batch norms, trainable fusion, demo RAFT-Stereo start) and chan
 - `fusions` (paper Sec. 4 / supplement, the fusion module): `FeatureFusionConfig.fusion` over
   `rgbnir_jax.models.attention.FUSIONS` (bAFF, AFF, iAFF, ConCat, add, mul, weight).
 - `encoder` (the supplement's encoder ablation: which RAFT-Stereo checkpoint the model starts from): the demo
-  RAFT-Stereo (`checkpoints/demo/raft_stereo.npz`), random weights, and every released standard RAFT-Stereo
+  RAFT-Stereo (`checkpoints/small/raft_stereo.npz`, configs/demo_raft_stereo.py's small model), random weights, and every released standard RAFT-Stereo
   `.pth` present in `checkpoints/` (those need the released architecture; `raftstereo-realtime.pth` is left
   out because the feature-fusion model refuses its shared backbone, `FeatureFusionConfig`).
 """
@@ -25,7 +25,7 @@ from rgbnir_jax.models.config import ALTER_OPTIONS, RAFTStereoConfig
 REPO = pathlib.Path(__file__).resolve().parents[2]
 BASE_CONFIG = REPO / "configs" / "demo_feature_fusion.py"
 CHECKPOINTS = REPO / "checkpoints"
-DEMO_RAFT = CHECKPOINTS / "demo" / "raft_stereo.npz"
+DEMO_RAFT = CHECKPOINTS / "small" / "raft_stereo.npz"  # the small model that configs/demo_feature_fusion.py fits
 
 # The paper's numbers, from /work/shared/docs/reference-notes.md section 6 ("Ablation (depth error): fused
 # volume only 7.440, RGB-NIR alternation 8.571, fused-RGB-NIR 7.426, fused-NIR 6.747"; the main table's unit
@@ -121,7 +121,7 @@ def encoder_variants(checkpoints: pathlib.Path = CHECKPOINTS) -> list[Variant]:
         # a random encoder cannot stay frozen (it would never learn to match), so everything trains
         c.init_checkpoint, c.allow_random_init, c.frozen = "", True, ()
 
-    out = [Variant("demo", f"start from the demo RAFT-Stereo ({DEMO_RAFT.relative_to(REPO)})", demo),
+    out = [Variant("demo", f"start from the small demo RAFT-Stereo ({DEMO_RAFT.relative_to(REPO)})", demo),
            Variant("random", "random start, nothing frozen", random)]
     for path in sorted(pathlib.Path(checkpoints).glob("raftstereo-*.pth")):
         if "realtime" in path.name:
