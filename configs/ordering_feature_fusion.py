@@ -22,7 +22,7 @@ def get_config():
     c.memory.per_image_encoder = True  # fnet is frozen: one image at a time
     c.loss.weighting = "paper"  # configs/feature_fusion.py
     c.train_iters = 4  # x 2 volumes
-    c.num_steps = 800
+    c.num_steps = 300
     c.batch_size = 4
     c.log_every = 20
     c.checkpoint_every = 100

@@ -27,7 +27,7 @@ def get_config():
     c.loss.weighting = "paper"
     c.frozen = (r"^stereo/", r"/\w+_bn\d/")
     c.train_iters = 8
-    c.num_steps = 800
+    c.num_steps = 300
     c.batch_size = 4
     c.log_every = 20
     c.checkpoint_every = 100

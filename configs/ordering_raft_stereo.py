@@ -6,10 +6,11 @@ The experiment trains it as
 `out/ordering/weights/raft_stereo.npz` (float16).
 
 Data and architecture: `rgbnir_jax.training.ordering_recipe` (the rig's geometry, 240 x 320 renders under the four
-lighting conditions and the SceneFlow samples; hidden 64, 1/8 features, 2 GRU levels), sized for about 3 hours
-on 2 CPU cores.  Recipe: the RAFT-Stereo recipe's optimiser (AdamW, one-cycle, clip 1.0) at learning rate 4e-4
+lighting conditions and the SceneFlow samples; hidden 64, 1/8 features, 2 GRU levels).  The three models'
+steps are sized so that the whole experiment runs in one sitting of about 2 hours on 2 CPU cores (issue 27
+allows 3 hours per model; doubling the steps is the first lever, README "The paper's ordering in miniature").  Recipe: the RAFT-Stereo recipe's optimiser (AdamW, one-cycle, clip 1.0) at learning rate 4e-4
 (reference notes Sec. 7), batch 4, crops 160 x 224 of the 240 x 320 renders (the evaluation's scale), 8 train
-iterations, 2000 steps (about 5 s a step on the 2-core AMD EPYC).
+iterations, 1200 steps (3.2 s a step on a 2-core AMD EPYC Zen 5, 4.9 s on a Zen 3).
 """
 
 from rgbnir_jax.training.config import base_config
@@ -20,7 +21,7 @@ def get_config():
     c = base_config("raft_stereo")
     c.model.update(ARCHITECTURE)
     c.train_iters = 8
-    c.num_steps = 2000
+    c.num_steps = 1200
     c.batch_size = 4
     c.log_every = 20
     c.checkpoint_every = 100

@@ -2,8 +2,8 @@
 
 The paper's claim (Table 1, real test set): learned RGB-NIR stereo beats RGB-only and classical stereo in the dark,
 feature fusion < learned image fusion < RAFT-Stereo on RGB.  This command trains (or resumes) the three demo models
-on the project's own renders (`configs/demo_raft_stereo.py`, `demo_image_fusion.py`, `demo_feature_fusion.py`; data
-and architecture in `rgbnir_jax.training.ordering_recipe`), in order, since the image fusion runs through the trained
+on the project's own renders (`configs/ordering_raft_stereo.py`, `ordering_image_fusion.py`,
+`ordering_feature_fusion.py`; data and architecture in `rgbnir_jax.training.ordering_recipe`), in order, since the image fusion runs through the trained
 RAFT-Stereo and the feature-fusion model starts from it, then evaluates them beside SGBM on the default evaluation
 sequence (`ProceduralSequence()`: 4 scenes x 4 lighting conditions, 240 x 320, the rig's geometry) and checks the
 two claims of issue 27 (`claims`).
