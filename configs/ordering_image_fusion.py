@@ -27,10 +27,10 @@ def get_config():
     c.loss.weighting = "paper"
     c.frozen = (r"^stereo/", r"/\w+_bn\d/")
     c.train_iters = 8
-    c.num_steps = 300
+    c.num_steps = 100
     c.batch_size = 4
     c.log_every = 20
-    c.checkpoint_every = 100
+    c.checkpoint_every = 50
     c.keep_checkpoints = 2
     c.optim.learning_rate = 2e-4
     c.optim.weight_decay = 0.0

@@ -61,7 +61,7 @@ def training_record(path) -> dict:
 
 def weights_label(path) -> str:
     """What a learned row's weights are, for the tables: "; demo weights, trained here on 160 x 224 crops of
-    240 x 320 frames (...) for 2000 steps (configs/demo_*.py), not the paper's" for the committed demo weights;
+    240 x 320 frames (...) for 1200 steps (configs/ordering_*.py), not the paper's" for the committed demo weights;
     "; weights NAME" for any other file (e.g. "; weights model_feature_fusion.pth"), with the training record
     when they were trained here; "" for no path."""
     if path is None:
@@ -72,8 +72,9 @@ def weights_label(path) -> str:
         size = f" on {crop[0]} x {crop[1]} crops" if crop else ""
         size += f" of {frame[0]} x {frame[1]} frames" if crop and frame else ""
         what = f", trained here{size} ({trained.get('data', 'own data')}) for {trained.get('step', '?')} steps"
-    if is_demo(path):
-        return f"; demo weights{what or ' trained on procedural data'} (configs/demo_*.py), not the paper's"
+    if is_demo(path):  # with a record: published by `python -m rgbnir_jax.experiments.ordering --publish`
+        recipe = "configs/ordering_*.py" if trained else "configs/demo_*.py"
+        return f"; demo weights{what or ' trained on procedural data'} ({recipe}), not the paper's"
     return f"; weights {pathlib.Path(path).name}{what}"
 
 

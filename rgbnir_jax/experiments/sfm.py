@@ -40,7 +40,7 @@ from .sfm_metrics import summarize
 __all__ = ["build_parser", "run", "main"]
 
 PROG = "python -m rgbnir_jax.experiments.sfm"
-DEFAULT_WEIGHTS = "checkpoints/demo/image_fusion.npz"
+DEFAULT_WEIGHTS = "checkpoints/small/image_fusion.npz"  # the small demo HSVNet the README's SfM table was made with
 # the defaults and what --quick puts in their place (where not given)
 DEFAULTS = dict(views=8, height=240, width=320, conditions=",".join(CONDITIONS), inputs=",".join(sfm_inputs.INPUTS))
 QUICK = dict(views=5, height=160, width=224, conditions="day,night", inputs="rgb,nir,hsv,learned")
