@@ -45,12 +45,12 @@ COMMAND = re.compile(r"^(python (train\.py|eval\.py|-m \S+)|rgbnir-stereo)\b")
 HARDWARE = ("--genicam-cti",)  # needs the rig's cameras and LiDAR
 
 DOWNLOADS = {  # a released file -> its stand-in in the workspace
-    "checkpoints/raftstereo-middlebury.pth": "checkpoints/demo/raft_stereo.npz",
-    "checkpoints/raftstereo-eth3d.pth": "checkpoints/demo/raft_stereo.npz",
-    "checkpoints/raftstereo-sceneflow.pth": "checkpoints/demo/raft_stereo.npz",
-    "raftstereo-sceneflow.pth": "checkpoints/demo/raft_stereo.npz",
-    "checkpoints/model_feature_fusion.pth": "checkpoints/demo/feature_fusion.npz",
-    "model_image_fusion.pth": "checkpoints/demo/image_fusion.npz",
+    "checkpoints/raftstereo-middlebury.pth": "checkpoints/small/raft_stereo.npz",
+    "checkpoints/raftstereo-eth3d.pth": "checkpoints/small/raft_stereo.npz",
+    "checkpoints/raftstereo-sceneflow.pth": "checkpoints/small/raft_stereo.npz",
+    "raftstereo-sceneflow.pth": "checkpoints/small/raft_stereo.npz",
+    "checkpoints/model_feature_fusion.pth": "checkpoints/small/feature_fusion.npz",
+    "model_image_fusion.pth": "checkpoints/small/image_fusion.npz",
 }
 TRAIN_SHORT = ["--config.model.hidden_dims=(32,32,32)", "--config.model.n_downsample=3",
                "--config.model.n_gru_layers=1", "--config.model.corr_levels=2", "--config.model.corr_radius=4",

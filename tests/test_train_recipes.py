@@ -10,7 +10,7 @@ from rgbnir_jax.training.config import procedural_source
 from rgbnir_jax.training.loop import train
 from train_helpers import REPO, load_config
 
-DEMO_RAFT = str(REPO / "checkpoints" / "demo" / "raft_stereo.npz")
+DEMO_RAFT = str(REPO / "checkpoints" / "small" / "raft_stereo.npz")
 
 
 def _short(name: str, steps: int):
