@@ -5,10 +5,10 @@ block runs as written, with short settings, in a workspace laid out as a new use
   indented code blocks (continuations joined, `cmd && cmd` split, comments cut).  Usage synopses (`[--option]`)
   and the test command are left out; commands in running prose are not collected.
 - Short settings are appended (`SHORT`, the last value of a flag wins): one training step of a small model
-  (the demo weights' architecture, so the documented checkpoints load) in float32, one frame, one
+  (the small demo models' architecture, so the documented checkpoints load) in float32, one frame, one
   iteration.  Images are 120 x 160 like the sample's, so the compiled models are shared between commands.
-- What a user downloads is stood in for (`DOWNLOADS`): the released `.pth` weights by the committed demo
-  weights, SceneFlow (`data/sceneflow`) by crops of the shared SceneFlow sampler, the released real data (`data/real`) by
+- What a user downloads is stood in for (`DOWNLOADS`): the released `.pth` weights by the committed small
+  demo weights (`checkpoints/small/`), SceneFlow (`data/sceneflow`) by crops of the shared SceneFlow sampler, the released real data (`data/real`) by
   the sample, a Middlebury folder by a tiny scene in that format; `DIR` and the images, videos and `/tmp`
   folders the commands name are made in the workspace.  Commands that need the rig's hardware are listed in
   `HARDWARE` and not run.
@@ -238,7 +238,8 @@ def workspace(tmp_path_factory):
     ws = tmp_path_factory.mktemp("user")
     for name in ("train.py", "eval.py", "configs"):
         (ws / name).symlink_to(REPO / name)
-    shutil.copytree(REPO / "checkpoints" / "demo", ws / "checkpoints" / "demo")
+    for weights in ("demo", "small"):
+        shutil.copytree(REPO / "checkpoints" / weights, ws / "checkpoints" / weights)
     (ws / "data").mkdir()
     _sceneflow(require_shared("data/sceneflow_sampler"), ws / "data" / "sceneflow")
     (ws / "data" / "real").symlink_to(ws / "data" / "sample")
