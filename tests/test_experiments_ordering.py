@@ -57,6 +57,32 @@ def test_a_rerun_with_other_settings_is_refused(tmp_path):
     ordering.prepare_out(tmp_path, {"eval": {"seed": 1}}, fresh=True)
 
 
+def test_retrain_redoes_the_changed_model_and_those_trained_from_it(tmp_path):
+    state = {"models": {m: {"num_steps": 10} for m in ordering.MODELS}, "eval": {"seed": 0}}
+    ordering.prepare_out(tmp_path, state, fresh=False)
+    (tmp_path / "weights").mkdir()
+    for name in (*ordering.MODELS, "eval"):
+        (tmp_path / name).mkdir()
+        (tmp_path / "weights" / f"{name}.npz").write_bytes(b"w")
+    changed = {**state, "models": {**state["models"], "feature_fusion": {"num_steps": 20}}}
+    with pytest.raises(ValueError, match="num_steps: 10 -> 20.*--retrain feature_fusion to train it again"):
+        ordering.prepare_out(tmp_path, changed, fresh=False)
+    assert (tmp_path / "feature_fusion").is_dir()  # a refusal removes nothing
+    assert ordering.prepare_out(tmp_path, changed, fresh=False, retrain=["feature_fusion"]) == ["feature_fusion"]
+    left = {p.name for p in tmp_path.iterdir()}
+    assert {"raft_stereo", "image_fusion"} <= left and not {"feature_fusion", "eval"} & left
+    assert not (tmp_path / "weights" / "feature_fusion.npz").exists()
+    assert (tmp_path / "weights" / "raft_stereo.npz").exists()
+    assert json.loads((tmp_path / "ordering.json").read_text()) == changed
+    # a retrained RAFT-Stereo takes the two models built on it along; other changes still need naming
+    assert ordering.with_dependents(["raft_stereo"]) == list(ordering.MODELS)
+    other = {**changed, "models": {**changed["models"], "image_fusion": {"num_steps": 5}}}
+    with pytest.raises(ValueError, match="image_fusion.num_steps"):
+        ordering.prepare_out(tmp_path, other, fresh=False, retrain=["feature_fusion"])
+    with pytest.raises(ValueError, match="unknown model 'hsvnet'"):
+        ordering.with_dependents(["hsvnet"])
+
+
 def test_a_quick_run_is_never_published(tmp_path):
     with pytest.raises(ValueError, match="--publish"):
         ordering.run(tmp_path, quick=True, publish=True, progress=False)

@@ -10,7 +10,9 @@ two claims of issue 27 (`claims`).
 
 Files under `--out` (one writer at a time, `cli.folder_lock`):
 - `ordering.json`: the three resolved training configs and the evaluation's settings; a rerun with other settings
-  is refused with one line saying what differs, unless `--fresh` (which removes what this command wrote).
+  is refused with one line saying what differs, unless `--fresh` (which removes what this command wrote) or
+  `--retrain MODEL ...` names the models whose configs changed (their runs, the runs trained from them and the
+  evaluation are removed and redone; the other runs are kept).
 - `<model>/`: the training run (`train.py`'s workdir: checkpoints, metrics.jsonl; it resumes exactly);
   `weights/<model>.npz`: its weights (float16), rewritten from the final checkpoint.
 - `eval/`: the evaluation's records (resume too) and `results.md`; `table.md`, `table.json`: the table and the
@@ -44,6 +46,7 @@ PROG = "python -m rgbnir_jax.experiments.ordering"
 REPO = pathlib.Path(__file__).resolve().parents[2]
 MODELS = ("raft_stereo", "image_fusion", "feature_fusion")  # in training order
 CONFIGS = {m: REPO / "configs" / f"ordering_{m}.py" for m in MODELS}
+DEPENDS_ON = {"image_fusion": ("raft_stereo",), "feature_fusion": ("raft_stereo",)}  # runs through / starts from
 EVAL_KEYS = {"raft_stereo": "raft", "image_fusion": "image_fusion", "feature_fusion": "feature_fusion"}
 METHODS = ("raft-rgb", "raft-learned", "feature-fusion", "sgbm-rgb", "sgbm-nir", "sgbm-channel-sum", "sgbm-learned")
 STATE_FILE = "ordering.json"
@@ -78,8 +81,22 @@ def eval_settings(quick: bool = False) -> dict:
             "methods": list(METHODS)}
 
 
-def prepare_out(out: pathlib.Path, state: dict, fresh: bool) -> None:
-    """Record `state` in `out/ordering.json`, refusing an earlier record with other settings unless `fresh`."""
+def with_dependents(models) -> list[str]:
+    """`models` and the models trained from them (`DEPENDS_ON`), in training order; ValueError for an unknown name."""
+    unknown = sorted(set(models) - set(MODELS))
+    if unknown:
+        raise ValueError(f"--retrain: unknown model {unknown[0]!r}; the models are {', '.join(MODELS)}")
+    chosen = set(models)
+    for model in MODELS:  # training order: a model's inputs come before it
+        if chosen & set(DEPENDS_ON.get(model, ())):
+            chosen.add(model)
+    return [m for m in MODELS if m in chosen]
+
+
+def prepare_out(out: pathlib.Path, state: dict, fresh: bool, retrain=()) -> list[str]:
+    """Record `state` in `out/ordering.json`, refusing an earlier record with other settings unless `fresh`
+    (remove everything this command wrote) or unless the models whose settings differ are in `retrain` (remove
+    those models' runs, the runs trained from them, and the evaluation).  Returns the models removed."""
     out.mkdir(parents=True, exist_ok=True)
     path = out / STATE_FILE
     if fresh:
@@ -87,13 +104,29 @@ def prepare_out(out: pathlib.Path, state: dict, fresh: bool) -> None:
             shutil.rmtree(out / name, ignore_errors=True)
         for name in (STATE_FILE, "table.md", "table.json", "ordering.png"):
             (out / name).unlink(missing_ok=True)
+    removed = with_dependents(retrain)
     if path.exists():
-        diffs = differences(json.loads(path.read_text()), state)
+        old = json.loads(path.read_text())
+        kept = {"models": {m: s for m, s in old.get("models", {}).items() if m not in removed},
+                "eval": old.get("eval")}
+        wanted = {"models": {m: s for m, s in state.get("models", {}).items() if m not in removed},
+                  "eval": state.get("eval")}
+        diffs = differences(kept, wanted)
         if diffs:
             shown = "; ".join(diffs[:3]) + (f"; and {len(diffs) - 3} more" if len(diffs) > 3 else "")
-            raise ValueError(f"out: {out} holds a run made with other settings ({shown}); pass --fresh to start "
-                             "over, or another --out")
+            changed = [m for m in MODELS if differences(kept["models"].get(m), wanted["models"].get(m))]
+            hint = f"--retrain {' '.join(changed)} to train {'it' if len(changed) == 1 else 'them'} again, " \
+                if changed and not differences(kept["eval"], wanted["eval"]) else ""
+            raise ValueError(f"out: {out} holds a run made with other settings ({shown}); pass {hint}--fresh to "
+                             "start over, or another --out")
+        for model in removed:  # written by this command: rebuilt by the rerun
+            print(f"{model}: removing its earlier run in {out / model} (--retrain)", file=sys.stderr)
+            shutil.rmtree(out / model, ignore_errors=True)
+            (out / "weights" / f"{model}.npz").unlink(missing_ok=True)
+        if removed:
+            shutil.rmtree(out / "eval", ignore_errors=True)  # scored with the old weights
     path.write_text(json.dumps(state, indent=1))
+    return removed
 
 
 def train_model(out: pathlib.Path, model: str, config) -> pathlib.Path:
@@ -118,7 +151,8 @@ def evaluate_models(out: pathlib.Path, weights: dict, settings: dict, *, progres
     return records, aggregate(records)
 
 
-def run(out, *, quick: bool = False, fresh: bool = False, publish: bool = False, progress: bool = True) -> dict:
+def run(out, *, quick: bool = False, fresh: bool = False, retrain=(), publish: bool = False,
+        progress: bool = True) -> dict:
     """Run the experiment into `out` (module doc); returns the claims (`ordering_report.claims`)."""
     if publish and quick:
         raise ValueError("--publish: a --quick run's weights are a smoke test, not demo weights")
@@ -126,7 +160,8 @@ def run(out, *, quick: bool = False, fresh: bool = False, publish: bool = False,
     configs = model_configs(out, quick=quick, progress=progress)
     settings = eval_settings(quick)
     with hold_folder(out, "ordering"):
-        prepare_out(out, {"models": {m: config_settings(c) for m, c in configs.items()}, "eval": settings}, fresh)
+        prepare_out(out, {"models": {m: config_settings(c) for m, c in configs.items()}, "eval": settings}, fresh,
+                    retrain)
         weights = {m: train_model(out, m, configs[m]) for m in MODELS}
         records, results = evaluate_models(out, weights, settings, progress=progress)
         checked = claims(results)
@@ -149,6 +184,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--publish", action="store_true", help="copy the trained weights to checkpoints/demo/ afterwards")
     p.add_argument("--quick", action="store_true", help="a smoke test: 2 steps per model, 96 x 128 frames")
     p.add_argument("--fresh", action="store_true", help="discard what an earlier run wrote into --out")
+    p.add_argument("--retrain", nargs="+", default=[], metavar="MODEL", choices=MODELS,
+                   help="train these models again (and those trained from them) after their configs changed; "
+                        "the other models' runs are kept")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--debug", action="store_true", help="full tracebacks")
     return p
@@ -158,7 +196,8 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
 
     def body() -> int:
-        run(args.out, quick=args.quick, fresh=args.fresh, publish=args.publish, progress=not args.no_progress)
+        run(args.out, quick=args.quick, fresh=args.fresh, retrain=args.retrain, publish=args.publish,
+            progress=not args.no_progress)
         return 0
     return run_command(PROG, body, debug=args.debug,
                        interrupted=lambda: f"rerun the same command to resume into {args.out}")
