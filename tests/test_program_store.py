@@ -106,3 +106,18 @@ def test_inside_another_transformation_it_is_the_jitted_function(store):
     grad = jax.grad(lambda x: fn(_params(), x)["y"].sum())(jnp.zeros(3))
     np.testing.assert_allclose(grad, np.arange(1.0, 4.0) * (1 - np.tanh(0.5) ** 2), rtol=1e-5)
     assert not os.listdir(store)  # nothing exported from a tracer
+
+
+def test_a_rendered_frame_of_the_built_in_sequence_is_read_back(store, monkeypatch):
+    from rgbnir_jax.evaluation import sequence as seq
+    sequence = seq.ProceduralSequence(1, size=(48, 64), conditions=("night",), lidar_points=5)
+    first = sequence[0]
+    assert len([p for p in store.iterdir() if p.name.startswith("procedural_frame-")]) == 1
+    monkeypatch.setattr(seq, "render_stereo", lambda *a, **k: pytest.fail("rendered again"))
+    again = sequence[0]
+    assert again["frame_id"] == "night-000" and again["calibration"]["fx"] == first["calibration"]["fx"]
+    for key in ("rgb_left", "nir_right", "disparity", "lidar_uvd"):
+        np.testing.assert_array_equal(again[key], first[key])
+    other = seq.ProceduralSequence(1, size=(48, 64), conditions=("night",), lidar_points=6)
+    with pytest.raises(pytest.fail.Exception, match="rendered again"):
+        other[0]  # other settings: another frame

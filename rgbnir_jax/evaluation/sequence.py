@@ -6,7 +6,9 @@ and `[i]` -> an item of the data contract (`rgb_left`, `rgb_right` (H, W, 3) uin
 
 The same `frames_per_condition` scenes are rendered under every preset (day, night, indoor, dark-indoor), so
 the conditions differ only in the lighting: a paired comparison.  Items are rendered on access (deterministic
-from `seed`), nothing is written to disk.  `lidar_uvd` holds `lidar_points` pixels drawn from the dense ground
+from `seed`); where the command lines keep their traced programs (`rgbnir_jax.cli.program_store`), a rendered
+frame is kept beside them (`stored_value`, keyed by the code and the sequence's settings), so that a second
+`eval.py` reads it back instead of rendering it again.  `lidar_uvd` holds `lidar_points` pixels drawn from the dense ground
 truth (a stand-in for the real set's LiDAR, so that the depth metrics run on the built-in sequence too).
 By default the scenes are seen through the released rig's geometry at 240 x 320 (`rgbnir_jax.contract.RIG_*`:
 133 mm baseline, focal length 1.2 x the width, depths of 1.2-30 m), so that disparity and depth errors rank
@@ -21,6 +23,7 @@ import jax
 import numpy as np
 
 from acquisition.synthetic import procedural_scene, render_stereo
+from rgbnir_jax.cli.program_store import stored_value
 from rgbnir_jax.contract import CONDITIONS, SCENE_GEOMETRIES
 
 # 240 x 320: RAFT-Stereo's 1/8-scale features get 30 x 40 cells (issue 27: at 120 x 160 they had 15 x 20)
@@ -86,6 +89,10 @@ class ProceduralSequence:
 
         condition = self.conditions[index // self.frames_per_condition]
         scene_index = index % self.frames_per_condition
+        settings = (self.seed, self.size, self.geometry, self.lidar_points, condition, scene_index)
+        return stored_value("procedural_frame", repr(settings), lambda: self._render(condition, scene_index))
+
+    def _render(self, condition: str, scene_index: int) -> dict:
         scene = _scene(self.seed * 1000 + scene_index, *self.size, self.geometry)
         key = jax.random.fold_in(jax.random.fold_in(jax.random.key(self.seed), scene_index),
                                  CONDITIONS.index(condition))
