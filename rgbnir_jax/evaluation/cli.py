@@ -176,8 +176,9 @@ def _evaluate(args) -> int:
     records = [r for r in records if r.get("method") in names or r["kind"] == "bad_frame"]
     results = report.aggregate(records)
     counts = report.count_problems(records, len(dataset), skipped)
-    sources = {m.name: runner.source(m) + "".join(dict.fromkeys(checkpoints.weights_label(found.get(n))
-                                                                 for n in sorted(m.needs))) for m in runnable}
+    labels = {n: checkpoints.weights_label(found.get(n)) for n in set().union(*(m.needs for m in runnable))}
+    sources = {m.name: runner.source(m) + "".join(dict.fromkeys(labels[n] for n in sorted(m.needs)))
+               for m in runnable}
     paper = report.paper_comparison(dataset)
     paths = report.write_report(args.out, results, counts, title=identity, sources=sources,
                                 max_depth_m=max_depth_m, paper=paper)

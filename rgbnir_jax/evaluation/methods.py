@@ -52,7 +52,7 @@ INPUT_SOURCES = {
 LEARNED_PER_VIEW = "Kim & Baek 2025, release net/image_fusion.py (HSVNet, one view per batch)"
 MATCHER_LABELS = {"raft": "RAFT-Stereo", "sgbm": "SGBM"}
 MATCHER_SOURCES = {
-    "raft": "RAFT-Stereo, Lipson et al. 2021 (princeton-vl/RAFT-Stereo weights)",
+    "raft": "RAFT-Stereo, Lipson et al. 2021 (princeton-vl/RAFT-Stereo, its network and checkpoint format)",
     "sgbm": "OpenCV StereoSGBM 3-way (Hirschmuller 2008), rejected pixels filled",
     "feature-fusion": "Kim & Baek 2025, release net/feature_fusion.py (fused and NIR volumes)",
 }

@@ -267,11 +267,13 @@ def describe_pipeline(data_cfg) -> list[str]:
     """The training pipeline's steps in order, one line each (what `train.py --check` prints)."""
     opts = pipeline_options(data_cfg)
     mixed = data_cfg.get("mixed") or []
-    steps = ["source: " + ", ".join(_describe_source(s) for s in [data_cfg.train, *mixed])]
+    first = [data_cfg.train] if not mixed or data_cfg.first_epochs else []  # 0 passes: `train` is never read
+    steps = ["source: " + ", ".join(_describe_source(s) for s in [*first, *mixed])]
     if mixed:
         mix = ("shuffled passes over the concatenation (the release's)" if data_cfg.get("mix") == "concat"
                else "drawn by weight " + ":".join(f"{s.weight:g}" for s in mixed))
-        steps.append(f"schedule: {data_cfg.first_epochs} epoch(s) of the first, then the others {mix}")
+        steps.append(f"schedule: {data_cfg.first_epochs} epoch(s) of the first, then the others {mix}" if first
+                     else f"schedule: the sources {mix}")
     steps.append("render: " + render_policy(data_cfg).describe())
     steps.append("shuffle" if data_cfg.shuffle else "in order")
     if opts["disparity_shift"]:
