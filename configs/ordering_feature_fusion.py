@@ -22,10 +22,10 @@ def get_config():
     c.memory.per_image_encoder = True  # fnet is frozen: one image at a time
     c.loss.weighting = "paper"  # configs/feature_fusion.py
     c.train_iters = 4  # x 2 volumes
-    c.num_steps = 150
+    c.num_steps = 600
     c.batch_size = 4
     c.log_every = 20
-    c.checkpoint_every = 50
+    c.checkpoint_every = 100
     c.keep_checkpoints = 2
     c.optim.learning_rate = 2e-4
     c.loss.photometric_weight = 0.1
