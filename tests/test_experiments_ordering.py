@@ -74,9 +74,14 @@ def test_retrain_redoes_the_changed_model_and_those_trained_from_it(tmp_path):
     assert not (tmp_path / "weights" / "feature_fusion.npz").exists()
     assert (tmp_path / "weights" / "raft_stereo.npz").exists()
     assert json.loads((tmp_path / "ordering.json").read_text()) == changed
+    (tmp_path / "feature_fusion").mkdir()  # the retraining, interrupted: the same command resumes it
+    assert ordering.prepare_out(tmp_path, changed, fresh=False, retrain=["feature_fusion"]) == []
+    assert (tmp_path / "feature_fusion").is_dir()
     # a retrained RAFT-Stereo takes the two models built on it along; other changes still need naming
     assert ordering.with_dependents(["raft_stereo"]) == list(ordering.MODELS)
-    other = {**changed, "models": {**changed["models"], "image_fusion": {"num_steps": 5}}}
+    raft = {**changed, "models": {**changed["models"], "raft_stereo": {"num_steps": 11}}}
+    assert ordering.prepare_out(tmp_path, raft, fresh=False, retrain=["raft_stereo"]) == list(ordering.MODELS)
+    other = {**raft, "models": {**raft["models"], "image_fusion": {"num_steps": 5}}}
     with pytest.raises(ValueError, match="image_fusion.num_steps"):
         ordering.prepare_out(tmp_path, other, fresh=False, retrain=["feature_fusion"])
     with pytest.raises(ValueError, match="unknown model 'hsvnet'"):

@@ -12,7 +12,7 @@ Files under `--out` (one writer at a time, `cli.folder_lock`):
 - `ordering.json`: the three resolved training configs and the evaluation's settings; a rerun with other settings
   is refused with one line saying what differs, unless `--fresh` (which removes what this command wrote) or
   `--retrain MODEL ...` names the models whose configs changed (their runs, the runs trained from them and the
-  evaluation are removed and redone; the other runs are kept).
+  evaluation are removed and redone; the other runs are kept, and the same command resumes an interrupted one).
 - `<model>/`: the training run (`train.py`'s workdir: checkpoints, metrics.jsonl; it resumes exactly);
   `weights/<model>.npz`: its weights (float16), rewritten from the final checkpoint.
 - `eval/`: the evaluation's records (resume too) and `results.md`; `table.md`, `table.json`: the table and the
@@ -95,8 +95,10 @@ def with_dependents(models) -> list[str]:
 
 def prepare_out(out: pathlib.Path, state: dict, fresh: bool, retrain=()) -> list[str]:
     """Record `state` in `out/ordering.json`, refusing an earlier record with other settings unless `fresh`
-    (remove everything this command wrote) or unless the models whose settings differ are in `retrain` (remove
-    those models' runs, the runs trained from them, and the evaluation).  Returns the models removed."""
+    (remove everything this command wrote) or unless each model whose settings differ is in `retrain` or trained
+    from one that is (then those models' runs and the evaluation are removed, to be redone; a model whose
+    settings are the recorded ones is kept, so the same command resumes an interrupted retraining).  Returns
+    the models removed."""
     out.mkdir(parents=True, exist_ok=True)
     path = out / STATE_FILE
     if fresh:
@@ -104,19 +106,22 @@ def prepare_out(out: pathlib.Path, state: dict, fresh: bool, retrain=()) -> list
             shutil.rmtree(out / name, ignore_errors=True)
         for name in (STATE_FILE, "table.md", "table.json", "ordering.png"):
             (out / name).unlink(missing_ok=True)
-    removed = with_dependents(retrain)
+    allowed, removed = with_dependents(retrain), []
     if path.exists():
-        old = json.loads(path.read_text())
-        kept = {"models": {m: s for m, s in old.get("models", {}).items() if m not in removed},
-                "eval": old.get("eval")}
-        wanted = {"models": {m: s for m, s in state.get("models", {}).items() if m not in removed},
-                  "eval": state.get("eval")}
-        diffs = differences(kept, wanted)
+        old, new = json.loads(path.read_text()), state
+        changed = [m for m in MODELS
+                   if differences(old.get("models", {}).get(m), new.get("models", {}).get(m))]
+        for model in MODELS:  # training order: a removed model's dependents go with it
+            if model in allowed and (model in changed or set(DEPENDS_ON.get(model, ())) & set(removed)):
+                removed.append(model)
+        kept = lambda record: {"models": {m: v for m, v in record.get("models", {}).items() if m not in removed},
+                               "eval": record.get("eval")}
+        diffs = differences(kept(old), kept(new))
         if diffs:
             shown = "; ".join(diffs[:3]) + (f"; and {len(diffs) - 3} more" if len(diffs) > 3 else "")
-            changed = [m for m in MODELS if differences(kept["models"].get(m), wanted["models"].get(m))]
-            hint = f"--retrain {' '.join(changed)} to train {'it' if len(changed) == 1 else 'them'} again, " \
-                if changed and not differences(kept["eval"], wanted["eval"]) else ""
+            todo = [m for m in changed if m not in removed]
+            hint = f"--retrain {' '.join(todo)} to train {'it' if len(todo) == 1 else 'them'} again, " \
+                if todo and not differences(old.get("eval"), new.get("eval")) else ""
             raise ValueError(f"out: {out} holds a run made with other settings ({shown}); pass {hint}--fresh to "
                              "start over, or another --out")
         for model in removed:  # written by this command: rebuilt by the rerun
@@ -185,8 +190,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="a smoke test: 2 steps per model, 96 x 128 frames")
     p.add_argument("--fresh", action="store_true", help="discard what an earlier run wrote into --out")
     p.add_argument("--retrain", nargs="+", default=[], metavar="MODEL", choices=MODELS,
-                   help="train these models again (and those trained from them) after their configs changed; "
-                        "the other models' runs are kept")
+                   help="train these models again (and those trained from them) where their configs changed; "
+                        "the other runs are kept, and the same command resumes")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--debug", action="store_true", help="full tracebacks")
     return p
