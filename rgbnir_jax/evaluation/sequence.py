@@ -8,8 +8,9 @@ The same `frames_per_condition` scenes are rendered under every preset (day, nig
 the conditions differ only in the lighting: a paired comparison.  Items are rendered on access (deterministic
 from `seed`); where the command lines keep their traced programs (`rgbnir_jax.cli.program_store`), a rendered
 frame is kept beside them (`stored_value`, keyed by the code and the sequence's settings), so that a second
-`eval.py` reads it back instead of rendering it again.  `lidar_uvd` holds `lidar_points` pixels drawn from the dense ground
-truth (a stand-in for the real set's LiDAR, so that the depth metrics run on the built-in sequence too).
+`eval.py` reads it back instead of rendering it again.  `lidar_uvd` holds `lidar_points` pixels drawn from the
+dense ground truth (a stand-in for the real set's LiDAR, so that the depth metrics run on the built-in sequence
+too).
 By default the scenes are seen through the released rig's geometry at 240 x 320 (`rgbnir_jax.contract.RIG_*`:
 133 mm baseline, focal length 1.2 x the width, depths of 1.2-30 m), so that disparity and depth errors rank
 methods as on the real data (issue 27); `geometry="toy"` is the earlier sequence's (fx = W, B = 0.1 m).
