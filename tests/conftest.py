@@ -43,8 +43,23 @@ os.environ["XLA_FLAGS"] = " ".join((os.environ.get("XLA_FLAGS", ""), *TEST_XLA_F
 
 
 def pytest_xdist_auto_num_workers(config) -> int:
-    """`-n auto` (pyproject's addopts): a worker per core, at most four (each holds a JAX process: a few GB)."""
-    return max(1, min(4, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1))
+    """`-n auto` (pyproject's addopts): a worker per core and one more, at most four (each holds a JAX process: a
+    few GB).  The extra one fills the cores while another waits on a subprocess, a sleep or the disk (2-core
+    Zen 3: 672 s with two workers, 595 s with three; docs/performance.md, "The test suite's time")."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    return max(1, min(4, cores + 1))
+
+
+# The files that take longest (each runs on one worker, `--dist loadfile`), started first so that none of them
+# is left running alone at the end; the others keep their order.
+SLOWEST_FILES = ("test_documented_commands.py", "test_train_recipes.py", "test_train_runs.py",
+                 "test_docs_python_snippets.py", "test_faults_train.py", "test_export.py", "test_feature_fusion.py",
+                 "test_raft_stereo_api.py", "test_ops_kernels.py")
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    rank = {name: i for i, name in enumerate(SLOWEST_FILES)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
 
 
 def shared_root() -> pathlib.Path:
