@@ -7,7 +7,13 @@ the rig's geometry, 240 x 320 renders under the four lighting conditions, crops 
 
 Departures from the recipe for a CPU demo: learning rate 2e-4 (the release's 1e-5 barely moves in a few hundred
 steps), float32, batch 4, 4 iterations per volume (8 GRU updates, as its RAFT-Stereo trains), no real
-LiDAR frames (so the photometric auxiliary covers every sample, not the real ones only).
+LiDAR frames (so the photometric auxiliary covers every sample, not the real ones only), and the update block
+trains (the recipe freezes it, with `fnet` and the batch norms, which stay frozen).  The release freezes the
+update block of a RAFT-Stereo trained for hundreds of thousands of steps; this one had 1200, and frozen it did not
+settle with the fused and NIR volumes: with the recipe's freezing, 600 steps gave 1.29 / 1.33 / 1.15 / 1.27 px
+(day / night / indoor / dark indoor, the default sequence) and the EPE rose with inference iterations past the
+trained 4 per volume; trained, the same 600 steps give 1.21 / 1.09 / 0.91 / 1.05 px (issue 27's note, README
+"The paper's ordering in miniature").
 """
 
 from rgbnir_jax.training.config import base_config
@@ -18,7 +24,7 @@ def get_config():
     c = base_config("feature_fusion")
     c.model.update(dict(ARCHITECTURE, fusion="bAFF", schedule=("fusion", "nir"), valid_iters=6))
     c.init_checkpoint = "out/ordering/weights/raft_stereo.npz"  # the first model's weights
-    c.frozen = (r"^fnet/", r"^update_block/", r"^cnet/.*/norm\d/", r"/\w+_bn\d/")  # as configs/feature_fusion.py
+    c.frozen = (r"^fnet/", r"^cnet/.*/norm\d/", r"/\w+_bn\d/")  # configs/feature_fusion.py's, the update block trains
     c.memory.per_image_encoder = True  # fnet is frozen: one image at a time
     c.loss.weighting = "paper"  # configs/feature_fusion.py
     c.train_iters = 4  # x 2 volumes
