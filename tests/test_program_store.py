@@ -121,3 +121,19 @@ def test_a_rendered_frame_of_the_built_in_sequence_is_read_back(store, monkeypat
     other = seq.ProceduralSequence(1, size=(48, 64), conditions=("night",), lidar_points=6)
     with pytest.raises(pytest.fail.Exception, match="rendered again"):
         other[0]  # other settings: another frame
+
+
+def test_a_missing_serializer_is_said_once_and_runs_the_plain_jit(store, monkeypatch):
+    class NoSerializer:  # jax.export without flatbuffers: serialize() raises ImportError
+        @staticmethod
+        def export(fn):
+            def exported(*leaves):
+                raise ImportError("Please install 'flatbuffers' in order to use Exported serialization")
+            return exported
+    monkeypatch.setattr(program_store, "jax_export", NoSerializer)
+    program_store._warn_once.cache_clear()
+    traces = []
+    with pytest.warns(RuntimeWarning, match="program store is off: Please install 'flatbuffers'"):
+        out = stored_jit(_counting(traces), name="jit(f)", static="v1")(_params(), jnp.zeros(3))
+    np.testing.assert_allclose(out["y"], np.tanh(0.5), rtol=1e-6)
+    assert list(store.iterdir()) == []

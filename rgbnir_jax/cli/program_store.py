@@ -30,6 +30,7 @@ import pathlib
 import pickle
 import tempfile
 import threading
+import warnings
 from typing import Any, Callable, Sequence
 
 import jax
@@ -168,6 +169,9 @@ class StoredFunction:
         try:
             exported = jax_export.export(jax.jit(flat))(*leaves)
             return {"format": _FORMAT, "module": exported.serialize(), "out_tree": out_box[-1]}
+        except ImportError as e:  # a missing serializer (flatbuffers) stores nothing at all: said once
+            _warn_once(f"the program store is off: {e}; every run traces its programs again")
+            return None
         except Exception:  # noqa: BLE001 -- not exportable (e.g. a host callback): the plain jit as before
             return None
 
@@ -196,6 +200,11 @@ class _StoredCompiled:
 
     def __getattr__(self, attribute):  # memory_analysis, cost_analysis, as_text, ...
         return getattr(self.__dict__["compiled"], attribute)
+
+
+@functools.lru_cache(maxsize=None)
+def _warn_once(message: str) -> None:
+    warnings.warn(message, RuntimeWarning, stacklevel=3)
 
 
 def _donated_leaves(args: tuple, donate_argnums: tuple[int, ...]) -> tuple[int, ...]:
