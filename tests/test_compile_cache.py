@@ -31,13 +31,15 @@ TINY = rgbnir_jax.RAFTStereoConfig(hidden_dims=(16, 16, 16), n_downsample=3, n_g
 RUNNER = """
 import json, sys
 import jax.monitoring
-seen = {"compile_s": 0.0, "hits": 0, "misses": 0}
+seen = {"compile_s": 0.0, "hits": 0, "misses": 0, "executables": 0}
 def on_duration(event, seconds, **kwargs):
     if event == "/jax/core/compile/backend_compile_duration":
         seen["compile_s"] += seconds
 def on_event(event, **kwargs):
     if event.startswith("/jax/compilation_cache/cache_"):
         seen[event.rsplit("_", 1)[1]] += 1
+    if event == "/rgbnir_jax/program_store/executable_loaded":
+        seen["executables"] += 1
 jax.monitoring.register_event_duration_secs_listener(on_duration)
 jax.monitoring.register_event_listener(on_event)
 from rgbnir_jax.predict.__main__ import main
@@ -84,6 +86,18 @@ def test_announce_compile_names_the_work(capsys):
         jax.jit(lambda x: x * 2 + 1)(np.arange(3.0)).block_until_ready()
     err = capsys.readouterr().err.splitlines()
     assert err[0] == "compiling a tiny program ..." and err[-1].startswith("compiled in ")
+
+
+@pytest.mark.parametrize("events, said", [
+    (("/jax/compilation_cache/cache_hits",), "loaded from the compilation cache in "),
+    (("/rgbnir_jax/program_store/executable_loaded",), "loaded from the program store in "),
+    (("/rgbnir_jax/program_store/executable_loaded", "/jax/compilation_cache/cache_misses"), "compiled in "),
+    ((), "compiled in ")])
+def test_announce_compile_says_where_the_program_came_from(capsys, events, said):
+    with compile_cache.announce_compile("the train step"):
+        for event in events:
+            jax.monitoring.record_event(event)
+    assert capsys.readouterr().err.splitlines()[-1].startswith(said)
 
 
 def test_a_slow_compilation_says_so_while_it_runs(capsys):
@@ -158,22 +172,24 @@ def test_a_second_run_loads_its_programs_from_the_cache(tmp_path):
             entries = sorted(p.name for p in folder.iterdir())
             assert entries, "the first run wrote nothing into the cache"
             stored = programs
-            assert any(name.startswith("make_disparity_fn") for name in stored), stored  # the traced program
+            assert any(name.startswith("make_disparity_fn") and name.endswith(".jaxprog") for name in stored)
+            assert any(name.startswith("make_disparity_fn") and name.endswith(".jaxexe") for name in stored)
         else:
             assert programs == stored  # the second run exported nothing new: it called the stored programs
             # (it may still add a compiled program: one that compiled under MIN_COMPILE_TIME_S the first time)
             before_off = sorted(p.name for p in folder.iterdir())
     first, second = runs
-    assert first["misses"] > 0 and first["hits"] == 0, first
-    # the second run loads from the cache (it needs fewer programs: the program store keeps the model's parameter
-    # shapes, so it never initialises one; programs compiled faster than MIN_COMPILE_TIME_S are not kept, and
-    # which those are depends on the machine's load)
-    assert second["hits"] >= 1, (entries, second)
+    assert first["misses"] > 0 and first["hits"] == 0 and first["executables"] == 0, first
+    # the second run loads the stereo program's executable from the program store (so the compilation cache is
+    # not asked for it), and needs fewer programs: the store keeps the model's parameter shapes, so it never
+    # initialises one; programs compiled faster than MIN_COMPILE_TIME_S are not kept, and which those are
+    # depends on the machine's load
+    assert second["executables"] >= 1, (entries, second)
     assert second["compile_s"] < first["compile_s"] / 2, (first, second)
     np.testing.assert_array_equal(outputs[0], outputs[1])  # the cached program computes the same
 
     # turned off: nothing read or written
     off = _run(["--left", "left.png", "--right", "right.png", "--model", str(weights), "--iters", "2",
                 "--out", str(tmp_path / "off"), "--no-compile-cache"], env, tmp_path)
-    assert off["hits"] == off["misses"] == 0, off
+    assert off["hits"] == off["misses"] == off["executables"] == 0, off
     assert sorted(p.name for p in folder.iterdir()) == before_off

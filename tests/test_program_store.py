@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rgbnir_jax.cli import program_store
+from rgbnir_jax.cli import program_store, stored_program
 from rgbnir_jax.cli.program_store import stored_jit
 
 
@@ -27,6 +27,14 @@ def _counting(traces: list):
     return f
 
 
+def _programs(folder):
+    return sorted(folder.glob("*.jaxprog"))
+
+
+def _executables(folder):
+    return sorted(folder.glob("*.jaxexe"))
+
+
 def _params():
     return {"w": jnp.arange(1.0, 4.0), "b": jnp.float32(0.5), "key": jax.random.key(3)}
 
@@ -36,7 +44,8 @@ def test_a_second_process_calls_the_stored_program_without_tracing(store):
     x = jnp.linspace(-1, 1, 3)
     first = stored_jit(_counting(traces), name="jit(f)", static="v1")
     a, a_init = first(_params(), x), first(_params(), x, init=jnp.ones(3))
-    assert len(traces) == 2 and len(os.listdir(store)) == 2  # with and without init: two programs
+    assert len(traces) == 2 and len(_programs(store)) == 2  # with and without init: two programs
+    assert len(_executables(store)) == 2  # and their executables
 
     again = stored_jit(_counting(traces), name="jit(f)", static="v1")  # a new process's function
     b, b_init = again(_params(), x), again(_params(), x, init=jnp.ones(3))
@@ -56,7 +65,7 @@ def test_a_different_program_is_traced_and_stored_apart(store, change):
     static, name = ("v2" if change == "static" else "v1"), ("jit(g)" if change == "name" else "jit(f)")
     x = {"shape": jnp.zeros((2, 3)), "dtype": jnp.zeros(3, jnp.bfloat16)}.get(change, jnp.zeros(3))
     stored_jit(_counting(traces), name=name, static=static)(_params(), x)
-    assert len(traces) == 2 and len(os.listdir(store)) == 2
+    assert len(traces) == 2 and len(_programs(store)) == 2 and len(_executables(store)) == 2
 
 
 def test_without_the_store_it_is_jax_jit(tmp_path):
@@ -72,7 +81,7 @@ def test_without_the_store_it_is_jax_jit(tmp_path):
 def test_an_unreadable_file_is_exported_again(store):
     traces = []
     stored_jit(_counting(traces), name="jit(f)", static="v1")(_params(), jnp.zeros(3))
-    (path,) = store.iterdir()
+    (path,) = _programs(store)
     path.write_bytes(b"truncated")
     out = stored_jit(_counting(traces), name="jit(f)", static="v1")(_params(), jnp.zeros(3))
     assert len(traces) == 2
@@ -92,7 +101,7 @@ def test_lowered_and_compiled_with_donation_take_the_original_arguments(store):
         state, metrics = compiled({"w": jnp.ones(4), "n": jnp.int32(0)}, jnp.ones(2))
         np.testing.assert_allclose(state["w"], 0.8)
         assert int(state["n"]) == 1 and float(metrics["loss"]) == 4.0
-    assert len(os.listdir(store)) == 1
+    assert len(_programs(store)) == 1 and len(_executables(store)) == 1
     donated = {"w": jnp.ones(4), "n": jnp.int32(0)}
     compiled(donated, jnp.ones(2))
     assert donated["w"].is_deleted()  # the state's buffers were donated, as with jax.jit(donate_argnums=0)
@@ -137,3 +146,39 @@ def test_a_missing_serializer_is_said_once_and_runs_the_plain_jit(store, monkeyp
         out = stored_jit(_counting(traces), name="jit(f)", static="v1")(_params(), jnp.zeros(3))
     np.testing.assert_allclose(out["y"], np.tanh(0.5), rtol=1e-6)
     assert list(store.iterdir()) == []
+
+
+def test_a_second_process_loads_the_executable_without_lowering_or_compiling(store, monkeypatch):
+    x = jnp.linspace(-1, 1, 3)
+    first = stored_jit(_counting([]), name="jit(f)", static="v1")(_params(), x)
+    loaded = []
+    jax.monitoring.register_event_listener(
+        lambda event, **kw: loaded.append(event) if event == program_store.EXECUTABLE_LOADED_EVENT else None)
+    monkeypatch.setattr(stored_program.StoredProgram, "_compile", lambda *a: pytest.fail("compiled again"))
+    again = stored_jit(_counting([]), name="jit(f)", static="v1")(_params(), x)
+    assert loaded == [program_store.EXECUTABLE_LOADED_EVENT]
+    np.testing.assert_array_equal(again["y"], first["y"])
+
+
+def test_an_unreadable_executable_is_compiled_and_kept_again(store):
+    stored_jit(_counting([]), name="jit(f)", static="v1")(_params(), jnp.zeros(3))
+    (path,) = _executables(store)
+    path.write_bytes(b"truncated")
+    out = stored_jit(_counting([]), name="jit(f)", static="v1")(_params(), jnp.zeros(3))
+    np.testing.assert_allclose(out["y"], np.tanh(0.5), rtol=1e-6)
+    assert path.read_bytes() != b"truncated"
+
+
+def test_another_machine_keeps_its_own_executable(store, monkeypatch):
+    stored_jit(_counting([]), name="jit(f)", static="v1")(_params(), jnp.zeros(3))
+    monkeypatch.setattr(stored_program, "_machine", lambda: "another CPU")
+    stored_jit(_counting([]), name="jit(f)", static="v1")(_params(), jnp.zeros(3))
+    assert len(_programs(store)) == 1 and len(_executables(store)) == 2
+
+
+def test_a_program_with_lapack_calls_keeps_no_executable(store):
+    a = jnp.asarray([[3.0, 1.0], [1.0, 2.0]])
+    for _ in range(2):  # exported, then from the file (lowered again: LAPACK's set-up comes with it)
+        values = stored_jit(lambda m: jnp.linalg.eigh(m)[0], name="eigh", static="")(a)
+        np.testing.assert_allclose(values, np.linalg.eigvalsh(np.asarray(a)), rtol=1e-5)
+    assert len(_programs(store)) == 1 and _executables(store) == []

@@ -34,7 +34,7 @@ import jax.monitoring
 from jax.experimental.compilation_cache import compilation_cache
 from tqdm import tqdm
 
-from rgbnir_jax.cli.program_store import enable_program_store
+from rgbnir_jax.cli.program_store import EXECUTABLE_LOADED_EVENT, enable_program_store
 
 __all__ = ["CACHE_ENV", "FLAG_HELP", "MIN_COMPILE_TIME_S", "SLOW_COMPILE_S", "announce_compile",
            "announce_slow_compiles", "cache_dir", "enable_compile_cache", "program_dir", "setup_command_line"]
@@ -201,14 +201,15 @@ def announce_slow_compiles(after_s: float = SLOW_COMPILE_S) -> None:
 @contextlib.contextmanager
 def announce_compile(what: str) -> Iterator[None]:
     """`compiling <what> ...` on stderr, then `compiled in X s` (`loaded from the compilation cache in X s`
-    when every program it needed came from the cache) once the block is done; meanwhile the open progress
+    when every program it needed came from the cache, `loaded from the program store` when its executable did) once the block is done; meanwhile the open progress
     bars' descriptions say `(compiling <what>)`."""
     tqdm.write(f"compiling {what} ...", file=sys.stderr)  # keeps an open progress bar intact
     said = bars_say(f"compiling {what}")
     thread, seen = threading.get_ident(), set()
 
     def on_event(event: str, **kwargs) -> None:
-        if threading.get_ident() == thread and event in (_CACHE_HIT_EVENT, _CACHE_MISS_EVENT):
+        if threading.get_ident() == thread and event in (_CACHE_HIT_EVENT, _CACHE_MISS_EVENT,
+                                                         EXECUTABLE_LOADED_EVENT):
             seen.add(event)
 
     announcer = _ANNOUNCER
@@ -224,7 +225,9 @@ def announce_compile(what: str) -> Iterator[None]:
         if announcer is not None:
             announcer.local.quiet -= 1
         bars_restore(said)
-    how = "loaded from the compilation cache" if seen == {_CACHE_HIT_EVENT} else "compiled"
+    how = ("loaded from the compilation cache" if seen == {_CACHE_HIT_EVENT} else
+           "loaded from the program store" if seen and _CACHE_MISS_EVENT not in seen and
+           EXECUTABLE_LOADED_EVENT in seen else "compiled")
     tqdm.write(f"{how} in {seconds:.1f} s", file=sys.stderr)
 
 

@@ -9,7 +9,9 @@ up, which for the trainer's step or a RAFT-Stereo program is most of what a seco
     <folder>/<name>-<digest>.jaxprog     the serialized StableHLO module and the argument / result structure
 
 and calls it from there on the next run: deserializing it costs milliseconds, and its module is the one the
-first run compiled, so the compilation cache finds that one as well.  The digest covers what makes the program:
+first run compiled, so the compilation cache finds that one as well.  Once compiled, the program's executable
+is kept beside it, for this machine (`stored_program.py`), and a next run loads that instead of lowering the
+module and asking the compilation cache.  The digest covers what makes the program:
 `name`, `static` (the caller's description of everything the function closes over: model configuration,
 iterations, precision, kernel set, a training config), the arguments' structure, shapes and dtypes, the source
 of the `rgbnir_jax` and `acquisition` packages, the versions of jax, jaxlib, flax, optax and numpy, the
@@ -27,8 +29,6 @@ import hashlib
 import importlib.metadata
 import os
 import pathlib
-import pickle
-import tempfile
 import threading
 import warnings
 from typing import Any, Callable, Sequence
@@ -36,10 +36,13 @@ from typing import Any, Callable, Sequence
 import jax
 from jax import export as jax_export
 
-__all__ = ["StoredFunction", "disable_program_store", "enable_program_store", "program_store_dir", "stored_jit",
+from rgbnir_jax.cli.stored_program import (EXECUTABLE_LOADED_EVENT, FORMAT as _FORMAT, StoredLowered, StoredProgram,
+                                           executable_path, keeps_executable, read_stored as _read,
+                                           write_stored as _write)
+
+__all__ = ["EXECUTABLE_LOADED_EVENT", "StoredFunction", "disable_program_store", "enable_program_store", "program_store_dir", "stored_jit",
            "stored_value"]
 
-_FORMAT = 1  # the file layout below; a change makes older files unreadable (and they are re-exported)
 _PACKAGES = ("jax", "jaxlib", "flax", "optax", "numpy")
 _STATE: dict[str, Any] = {"folder": None}
 
@@ -97,7 +100,7 @@ class StoredFunction:
         self.jitted = jax.jit(fun, donate_argnums=self.donate_argnums, compiler_options=compiler_options,
                               **jit_options)
         self._inner = jax.jit(fun, **jit_options)  # traced inside the exported program: only top-level options
-        self._programs: dict[str, tuple[Callable, Any] | None] = {}
+        self._programs: dict[str, StoredProgram | None] = {}
         self._lock = threading.Lock()
         functools.update_wrapper(self, fun)
 
@@ -105,22 +108,21 @@ class StoredFunction:
         program = self._program(args, kwargs)
         if program is None:
             return self.jitted(*args, **kwargs)
-        call, out_tree = program
-        return jax.tree_util.tree_unflatten(out_tree, call(*jax.tree_util.tree_leaves((args, kwargs))))
+        leaves = jax.tree_util.tree_leaves((args, kwargs))
+        return jax.tree_util.tree_unflatten(program.out_tree, program.compiled(leaves)(*leaves))
 
     def lower(self, *args, **kwargs):
         program = self._program(args, kwargs)
         if program is None:
             return self.jitted.lower(*args, **kwargs)
-        call, out_tree = program
-        return _StoredLowered(call.lower(*jax.tree_util.tree_leaves((args, kwargs))), out_tree)
+        return StoredLowered(program, jax.tree_util.tree_leaves((args, kwargs)))
 
     def __getattr__(self, attribute):  # the rest of the jitted function's interface (`_cache_size`, `trace`)
         return getattr(self.__dict__["jitted"], attribute)
 
     # -- the store ----------------------------------------------------------------------------------------
 
-    def _program(self, args, kwargs) -> tuple[Callable, Any] | None:
+    def _program(self, args, kwargs) -> StoredProgram | None:
         folder = _STATE["folder"]
         if folder is None or jax.device_count() != 1:
             return None
@@ -153,7 +155,9 @@ class StoredFunction:
             return None
         donated = _donated_leaves(args, self.donate_argnums)
         call = jax.jit(exported.call, donate_argnums=donated, compiler_options=self.compiler_options)
-        return call, stored["out_tree"]
+        keeps = keeps_executable(stored["module"])
+        executable = executable_path(path, self.compiler_options) if keeps else None
+        return StoredProgram(call, stored["out_tree"], executable)
 
     def _export(self, args, kwargs, in_tree) -> dict | None:
         out_box = []
@@ -176,32 +180,6 @@ class StoredFunction:
             return None
 
 
-class _StoredLowered:
-    """A stored program lowered for one argument structure; `.compile()` gives a callable taking the
-    original (unflattened) arguments."""
-
-    def __init__(self, lowered, out_tree):
-        self.lowered, self.out_tree = lowered, out_tree
-
-    def compile(self, *args, **kwargs):
-        return _StoredCompiled(self.lowered.compile(*args, **kwargs), self.out_tree)
-
-    def __getattr__(self, attribute):  # as_text, cost_analysis, ...
-        return getattr(self.__dict__["lowered"], attribute)
-
-
-class _StoredCompiled:
-    def __init__(self, compiled, out_tree):
-        self.compiled, self.out_tree = compiled, out_tree
-
-    def __call__(self, *args, **kwargs):
-        return jax.tree_util.tree_unflatten(self.out_tree,
-                                            self.compiled(*jax.tree_util.tree_leaves((args, kwargs))))
-
-    def __getattr__(self, attribute):  # memory_analysis, cost_analysis, as_text, ...
-        return getattr(self.__dict__["compiled"], attribute)
-
-
 @functools.lru_cache(maxsize=None)
 def _warn_once(message: str) -> None:
     warnings.warn(message, RuntimeWarning, stacklevel=3)
@@ -216,31 +194,6 @@ def _donated_leaves(args: tuple, donate_argnums: tuple[int, ...]) -> tuple[int, 
             out.extend(range(start, start + n))
         start += n
     return tuple(out)
-
-
-def _read(path: pathlib.Path) -> dict | None:
-    try:
-        with open(path, "rb") as f:
-            stored = pickle.load(f)
-    except FileNotFoundError:
-        return None
-    except Exception:  # noqa: BLE001 -- truncated, another format, unpicklable classes: export again
-        return None
-    return stored if isinstance(stored, dict) and stored.get("format") == _FORMAT else None
-
-
-def _write(path: pathlib.Path, stored: dict) -> None:
-    """Atomically (a reader sees the whole file or none); a full disk or a read-only folder is not an error."""
-    try:
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".jaxprog")
-        with os.fdopen(fd, "wb") as f:
-            pickle.dump(stored, f, protocol=pickle.HIGHEST_PROTOCOL)
-        os.replace(tmp, path)
-    except (OSError, pickle.PicklingError, TypeError, AttributeError):  # unpicklable: not kept
-        try:
-            os.unlink(tmp)
-        except (OSError, UnboundLocalError):
-            pass
 
 
 def stored_value(name: str, static: str, compute: Callable[[], Any]) -> Any:
