@@ -200,9 +200,10 @@ def announce_slow_compiles(after_s: float = SLOW_COMPILE_S) -> None:
 
 @contextlib.contextmanager
 def announce_compile(what: str) -> Iterator[None]:
-    """`compiling <what> ...` on stderr, then `compiled in X s` (`loaded from the compilation cache in X s`
-    when every program it needed came from the cache, `loaded from the program store` when its executable did) once the block is done; meanwhile the open progress
-    bars' descriptions say `(compiling <what>)`."""
+    """`compiling <what> ...` on stderr, then `compiled in X s` once the block is done (`loaded from the
+    compilation cache in X s` when every program it needed came from the cache, `loaded from the program
+    store` when none was compiled and a stored executable was loaded); meanwhile the open progress bars'
+    descriptions say `(compiling <what>)`."""
     tqdm.write(f"compiling {what} ...", file=sys.stderr)  # keeps an open progress bar intact
     said = bars_say(f"compiling {what}")
     thread, seen = threading.get_ident(), set()
@@ -226,8 +227,8 @@ def announce_compile(what: str) -> Iterator[None]:
             announcer.local.quiet -= 1
         bars_restore(said)
     how = ("loaded from the compilation cache" if seen == {_CACHE_HIT_EVENT} else
-           "loaded from the program store" if seen and _CACHE_MISS_EVENT not in seen and
-           EXECUTABLE_LOADED_EVENT in seen else "compiled")
+           "loaded from the program store" if EXECUTABLE_LOADED_EVENT in seen and _CACHE_MISS_EVENT not in seen
+           else "compiled")
     tqdm.write(f"{how} in {seconds:.1f} s", file=sys.stderr)
 
 

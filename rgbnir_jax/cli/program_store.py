@@ -40,8 +40,8 @@ from rgbnir_jax.cli.stored_program import (EXECUTABLE_LOADED_EVENT, FORMAT as _F
                                            executable_path, keeps_executable, read_stored as _read,
                                            write_stored as _write)
 
-__all__ = ["EXECUTABLE_LOADED_EVENT", "StoredFunction", "disable_program_store", "enable_program_store", "program_store_dir", "stored_jit",
-           "stored_value"]
+__all__ = ["EXECUTABLE_LOADED_EVENT", "StoredFunction", "disable_program_store", "enable_program_store",
+           "program_store_dir", "stored_jit", "stored_value"]
 
 _PACKAGES = ("jax", "jaxlib", "flax", "optax", "numpy")
 _STATE: dict[str, Any] = {"folder": None}
