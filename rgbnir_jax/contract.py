@@ -9,8 +9,8 @@ handed to a model) is described here once:
 - `IMAGE_FILES`: where a frame folder of the released layout keeps them (`data/README.md`);
 - `RIG_*`: the released rig's stereo geometry, for synthetic scenes like its frames;
 - `PAD_DIVISOR`: the stride models pad their inputs to (the reference demo's `InputPadder(divis_by=32)`);
-- image validation: `as_image_batch` and friends raise `ValueError` naming the argument and what was wrong,
-  before anything is traced.  Inside `jit` only shapes and dtypes can be checked.
+- validation: `as_image_batch`, `as_initial_disparity` and friends raise `ValueError` naming the argument
+  and what was wrong, before anything is traced.  Inside `jit` only shapes and dtypes can be checked.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from __future__ import annotations
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 CONDITIONS = ("day", "night", "indoor", "dark-indoor")
@@ -67,6 +68,20 @@ def _is_concrete(x) -> bool:
     return not isinstance(x, jax.core.Tracer)
 
 
+def _as_numeric_array(value: Any, name: str, holds: str):
+    """`value` as an array (a jax or numpy one as it is) of integers or floats; ValueError naming `name` and
+    saying it must hold `holds` otherwise."""
+    if not hasattr(value, "shape") or not hasattr(value, "dtype"):
+        try:
+            value = np.asarray(value)
+        except Exception as err:  # noqa: BLE001 -- anything that is not an array
+            raise ValueError(f"{name} must be an array, got {type(value).__name__}") from err
+    dtype = np.dtype(value.dtype)
+    if dtype == np.bool_ or not (np.issubdtype(dtype, np.floating) or np.issubdtype(dtype, np.integer)):
+        raise ValueError(f"{name} must hold {holds}, got dtype {dtype}")
+    return value
+
+
 def as_image_batch(value: Any, name: str, *, channels: int | tuple[int, ...] = 3, allow_2d: bool = False):
     """Validate an image (H, W, C) or batch (N, H, W, C) in 0..255 and return it batched (N, H, W, C).
 
@@ -79,14 +94,8 @@ def as_image_batch(value: Any, name: str, *, channels: int | tuple[int, ...] = 3
       ValueError: naming `name` and what was wrong (type, rank, channels, empty, non-finite, range).
     """
     accepted = (channels,) if isinstance(channels, int) else tuple(channels)
-    if not hasattr(value, "shape") or not hasattr(value, "dtype"):
-        try:
-            value = np.asarray(value)
-        except Exception as err:  # noqa: BLE001 -- anything that is not an array
-            raise ValueError(f"{name} must be an array, got {type(value).__name__}") from err
+    value = _as_numeric_array(value, name, "uint8 or float values in 0..255")
     dtype = np.dtype(value.dtype)
-    if dtype == np.bool_ or not (np.issubdtype(dtype, np.floating) or np.issubdtype(dtype, np.integer)):
-        raise ValueError(f"{name} must hold uint8 or float values in 0..255, got dtype {dtype}")
     if allow_2d and value.ndim in (2, 3) and (value.ndim == 2 or value.shape[-1] not in accepted):
         value = value[..., None]
     if value.ndim == 3:
@@ -118,6 +127,28 @@ def check_not_unit_range(batch, name: str) -> None:
     if 0 < high <= 1:
         raise ValueError(f"{name} holds float values in [0, {high:g}]: images are read as 0..255, so this "
                          f"looks like a 0..1 image; pass {name} * 255 (or uint8)")
+
+
+def as_initial_disparity(value: Any, shape: tuple) -> jax.Array:
+    """Validate a warm start: (N, H, W) (or (H, W) when N = 1) finite, non-negative disparity in pixels;
+    float32 (N, H, W).
+
+    `shape` is the images' (N, H, W).  Raises ValueError naming `init`.
+    """
+    value = _as_numeric_array(value, "init", "disparities in pixels (a float array)")
+    if value.ndim == 2 and shape[0] == 1:
+        value = value[None]
+    if tuple(value.shape) != tuple(shape):
+        raise ValueError(f"init must be the images' (N, H, W) = {tuple(shape)} disparity, got shape "
+                         f"{tuple(value.shape)}")
+    if _is_concrete(value):
+        host = np.asarray(value)
+        if not np.all(np.isfinite(host)):
+            raise ValueError("init contains non-finite values (NaN or inf)")
+        if host.min() < 0:
+            raise ValueError(f"init must be a non-negative disparity in pixels, got values down to "
+                             f"{float(host.min()):g}; clip a previous result with np.maximum(init, 0)")
+    return jnp.asarray(value, jnp.float32)
 
 
 def as_uint8_image(value: Any, name: str, *, channels: int | None = None) -> np.ndarray:

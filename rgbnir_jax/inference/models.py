@@ -15,8 +15,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from rgbnir_jax.checkpoint import save_variables
-from rgbnir_jax.contract import (as_image_batch, check_choice, check_iters, check_not_unit_range, check_same_shape,
-                                 parse_compute_dtype)
+from rgbnir_jax.contract import (as_image_batch, as_initial_disparity, check_choice, check_iters,
+                                 check_not_unit_range, check_same_shape, parse_compute_dtype)
 from rgbnir_jax.fusion.guided_filter import BORDERS
 from rgbnir_jax.inference.programs import check_config, check_kernels, compiled_program
 from rgbnir_jax.models.attention import STATS_MODES
@@ -24,35 +24,6 @@ from rgbnir_jax.models.attention import STATS_MODES
 
 class RandomWeightsWarning(UserWarning):
     """A model was built with fresh random weights (`load_*_model(None)`): its outputs are not predictions."""
-
-
-def as_initial_disparity(value: Any, shape: tuple) -> jax.Array:
-    """Validate a warm start: (N, H, W) (or (H, W) when N = 1) finite, non-negative disparity in pixels;
-    float32 (N, H, W).
-
-    `shape` is the images' (N, H, W).  Raises ValueError naming `init`.
-    """
-    if not hasattr(value, "shape") or not hasattr(value, "dtype"):
-        try:
-            value = np.asarray(value)
-        except Exception as err:  # noqa: BLE001 -- anything that is not an array
-            raise ValueError(f"init must be an array, got {type(value).__name__}") from err
-    dtype = np.dtype(value.dtype)
-    if dtype == np.bool_ or not (np.issubdtype(dtype, np.floating) or np.issubdtype(dtype, np.integer)):
-        raise ValueError(f"init must hold disparities in pixels (a float array), got dtype {dtype}")
-    if value.ndim == 2 and shape[0] == 1:
-        value = value[None]
-    if tuple(value.shape) != tuple(shape):
-        raise ValueError(f"init must be the images' (N, H, W) = {tuple(shape)} disparity, got shape "
-                         f"{tuple(value.shape)}")
-    if not isinstance(value, jax.core.Tracer):
-        host = np.asarray(value)
-        if not np.all(np.isfinite(host)):
-            raise ValueError("init contains non-finite values (NaN or inf)")
-        if host.min() < 0:
-            raise ValueError(f"init must be a non-negative disparity in pixels, got values down to "
-                             f"{float(host.min()):g}; clip a previous result with np.maximum(init, 0)")
-    return jnp.asarray(value, jnp.float32)
 
 
 class CompiledModel:
