@@ -4,10 +4,11 @@ Tests find the shared folder through `$RGBNIR_SHARED`, else `../shared` beside t
 test that needs it skips with the reason; under CI (`CI=true`) a missing fixture is a failure, never a skip.
 
 Every program the tests compile, here and in the subprocesses they start (`xla_flags`), is compiled with
-XLA's LLVM backend at optimisation level 0 and its older loop-fusion emitters (`TEST_XLA_FLAGS`): the same HLO
-and the same library kernels (YNNPACK, Eigen) with unoptimised loops between them, compiled in about a third of
-the time, and the suite is mostly compilation (docs/performance.md, "The test suite's time").  Speed is
-measured by `python -m benchmarks`, never by the tests.
+XLA's LLVM backend at optimisation level 0 and its older loop-fusion emitters (`TEST_XLA_FLAGS`, the latter
+where this jaxlib has the flag): the same HLO and the same library kernels (YNNPACK, Eigen) with unoptimised
+loops between them, compiled in about a third of the time, and the suite is mostly compilation
+(docs/performance.md, "The test suite's time").  Speed is measured by `python -m benchmarks`, never by the
+tests.
 
 The command lines' persistent compilation cache (`rgbnir_jax/cli/compile_cache.py`) is off in the tests and in
 the processes they start (`RGBNIR_COMPILE_CACHE=0`), so that no test writes into the user's cache folder;
@@ -27,7 +28,26 @@ import pytest
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parents[1]
 
-TEST_XLA_FLAGS = ("--xla_backend_optimization_level=0", "--xla_cpu_use_fusion_emitters=false")
+
+def _xla_knows(flag: str) -> bool:
+    """Whether the installed jaxlib's XLA defines `flag` (an XLA flag it does not know aborts the process): its
+    name is in one of jaxlib's shared libraries.  Looked up without importing jaxlib."""
+    import importlib.util
+    import mmap
+
+    spec = importlib.util.find_spec("jaxlib")
+    name = flag.lstrip("-").split("=")[0].encode()
+    for library in pathlib.Path(spec.origin).parent.rglob("*.so") if spec and spec.origin else ():
+        if library.stat().st_size == 0:
+            continue
+        with open(library, "rb") as file, mmap.mmap(file.fileno(), 0, access=mmap.ACCESS_READ) as data:
+            if data.find(name) >= 0:
+                return True
+    return False
+
+
+TEST_XLA_FLAGS = ("--xla_backend_optimization_level=0",
+                  *(flag for flag in ("--xla_cpu_use_fusion_emitters=false",) if _xla_knows(flag)))
 
 
 def xla_flags(*extra: str) -> str:
