@@ -36,9 +36,8 @@ from typing import Any, Callable, Sequence
 import jax
 from jax import export as jax_export
 
-from rgbnir_jax.cli.stored_program import (EXECUTABLE_LOADED_EVENT, FORMAT as _FORMAT, StoredLowered, StoredProgram,
-                                           executable_path, keeps_executable, read_stored as _read,
-                                           write_stored as _write)
+from rgbnir_jax.cli.stored_program import (EXECUTABLE_LOADED_EVENT, FORMAT, StoredLowered, StoredProgram,
+                                           executable_path, keeps_executable, read_stored, write_stored)
 
 __all__ = ["EXECUTABLE_LOADED_EVENT", "StoredFunction", "disable_program_store", "enable_program_store",
            "program_store_dir", "stored_jit", "stored_value"]
@@ -71,7 +70,7 @@ def program_store_dir() -> pathlib.Path | None:
 @functools.lru_cache(maxsize=1)
 def _code_digest() -> str:
     """What every stored program depends on besides its own key: this project's source and the libraries."""
-    h = hashlib.sha256(f"format {_FORMAT}".encode())
+    h = hashlib.sha256(f"format {FORMAT}".encode())
     root = pathlib.Path(__file__).resolve().parents[2]
     for package in ("rgbnir_jax", "acquisition"):
         for path in sorted((root / package).rglob("*.py")):
@@ -142,12 +141,12 @@ class StoredFunction:
 
     def _load_or_export(self, folder, key, args, kwargs, in_tree, n_leaves):
         path = self._path(folder, key)
-        stored = _read(path)
+        stored = read_stored(path)
         if stored is None:
             stored = self._export(args, kwargs, in_tree)
             if stored is None:
                 return None
-            _write(path, stored)
+            write_stored(path, stored)
         try:
             exported = jax_export.deserialize(stored["module"])
         except Exception:  # noqa: BLE001 -- an unreadable file: the plain jit, and the next run writes it again
@@ -172,7 +171,7 @@ class StoredFunction:
         leaves = jax.tree_util.tree_leaves((args, kwargs))
         try:
             exported = jax_export.export(jax.jit(flat))(*leaves)
-            return {"format": _FORMAT, "module": exported.serialize(), "out_tree": out_box[-1]}
+            return {"format": FORMAT, "module": exported.serialize(), "out_tree": out_box[-1]}
         except ImportError as e:  # a missing serializer (flatbuffers) stores nothing at all: said once
             _warn_once(f"the program store is off: {e}; every run traces its programs again")
             return None
@@ -205,11 +204,11 @@ def stored_value(name: str, static: str, compute: Callable[[], Any]) -> Any:
         return compute()
     h = hashlib.sha256("\n".join((_code_digest(), name, static)).encode()).hexdigest()[:24]
     path = folder / f"{_safe(name)}-{h}.value"
-    stored = _read(path)
+    stored = read_stored(path)
     if stored is not None and "value" in stored:
         return stored["value"]
     value = compute()
-    _write(path, {"format": _FORMAT, "value": value})
+    write_stored(path, {"format": FORMAT, "value": value})
     return value
 
 
