@@ -6,15 +6,15 @@ the rig's geometry, 240 x 320 renders under the four lighting conditions, crops 
 `out/ordering/weights/feature_fusion.npz` (float16).
 
 Departures from the recipe for a CPU demo: learning rate 2e-4 (the release's 1e-5 barely moves in a few hundred
-steps), float32, batch 4, 4 iterations per volume (8 GRU updates, as its RAFT-Stereo trains), no real
-LiDAR frames (so the photometric auxiliary covers every sample, not the real ones only), and the update block
-trains (the recipe freezes it, with `fnet` and the batch norms, which stay frozen).  The release freezes the
-update block of a RAFT-Stereo trained for hundreds of thousands of steps; this one had 1200, and frozen it did not
-settle with the fused and NIR volumes: with the recipe's freezing, 600 steps gave 1.29 / 1.33 / 1.15 / 1.27 px
-(day / night / indoor / dark indoor, the default sequence) and the EPE rose with inference iterations past the
-trained 4 per volume; trained, the same 600 steps give 1.21 / 1.09 / 0.91 / 1.05 px (README "The paper's
-ordering in miniature").  The photometric auxiliary as the committed demo weights were trained: weight 0.1 and
-0.85 L1 + 0.15 DSSIM (`loss.photometric_rule = "l1_heavy"`; the recipe: the paper's equal weights, weight 1).
+steps), float32, batch 4, 4 iterations per volume (8 GRU updates, as its RAFT-Stereo trains), 1200 steps, and the
+update block trains (the recipe freezes it, with `fnet` and the batch norms, which stay frozen): the release
+freezes the update block of a RAFT-Stereo trained for hundreds of thousands of steps; this one had a few
+thousand, and frozen it did not settle with the fused and NIR volumes (600 steps on the planar scenes gave
+1.29 / 1.33 / 1.15 / 1.27 px day / night / indoor / dark indoor, and the EPE rose with inference iterations
+past the trained 4 per volume; trained, 1.21 / 1.09 / 0.91 / 1.05 px).  No real LiDAR frames, so neither the
+LiDAR loss nor the photometric auxiliary, which the recipe applies to real frames only, takes part.  No
+disparity shift (the recipe's `data.disparity_shift`, which matches the real rig's principal-point offset: the
+renders have none).
 """
 
 from configs.ordering_recipe import ARCHITECTURE, ordering_data
@@ -29,14 +29,11 @@ def get_config():
     c.memory.per_image_encoder = True  # fnet is frozen: one image at a time
     c.loss.weighting = "paper"  # configs/feature_fusion.py
     c.train_iters = 4  # x 2 volumes
-    c.num_steps = 600
+    c.num_steps = 1200
     c.batch_size = 4
     c.log_every = 20
     c.checkpoint_every = 100
     c.keep_checkpoints = 2
     c.optim.learning_rate = 2e-4
-    c.loss.photometric_weight = 0.1
-    c.loss.photometric_samples = "all"  # no real frames here
-    c.loss.photometric_rule = "l1_heavy"  # pinned: how the demo weights were trained (the recipe: "paper")
     ordering_data(c, seed=1)
     return c

@@ -5,18 +5,13 @@ crops 160 x 224).  The second model of `python -m rgbnir_jax.experiments.orderin
 `train.py --config configs/ordering_image_fusion.py --workdir out/ordering/image_fusion`, its weights extracted to
 `out/ordering/weights/image_fusion.npz` (float16).
 
-As the recipe: start "raft_fnet" (the paper: the encoder from the frozen RAFT-Stereo's fnet), the paper's
-0.85 L1 + 0.15 DSSIM, sequence weights 0.9^(n - i - 1).  Departures for a CPU demo: the encoder trains too (the
-RAFT-Stereo's fnet works at 1/8, HSVNet's at 1/4, so its weights are a start, not a finished encoder) except its
-full-resolution stem (`conv1`, `layer1`: with `n_downsample` 2 they run on every input pixel, and their
-backward pass was most of the step), both views in the photometric loss, the photometric weight 15 instead
-of the release's 150 (so that the disparity term through the RAFT-Stereo drives the demo's few steps; with 150
-the EPE through it stopped improving after 50 steps: docs/performance.md, "The image fusion's step"),
-learning rate 2e-4 (the release's 1e-6 barely moves in a few hundred steps), float32, batch 4, 8 RAFT-Stereo
-iterations.  The disparity loss over every prediction (`disparity_predictions = "sequence"`, the release's
-form, as the demo weights were trained; the recipe scores the last, the paper's L_gt).  The encoder: the
-release's batch-norm class (`encoder_norm = "batch"`, as the demo weights were trained; the recipe's is the
-paper's "instance", which computes fnet's features only for an fnet at HSVNet's 1/4).
+As the recipe (configs/image_fusion.py, the paper): start "raft_fnet" (the encoder from the frozen RAFT-Stereo's
+fnet), the instance-norm encoder (`encoder_norm = "instance"`), the photometric loss to the clean RGB plus the
+disparity L1 on the last prediction, weights 1 and 1.  Departures for a CPU demo: the encoder trains too (the
+RAFT-Stereo's fnet works at 1/8, HSVNet's at 1/4, so its weights are a start, not a finished encoder) except
+its full-resolution stem (`conv1`, `layer1`: with `n_downsample` 2 they run on every input pixel, and their
+backward pass was most of the step), both views in the photometric loss, learning rate 2e-4 (the release's
+1e-6 barely moves in a few hundred steps), float32, batch 4, 8 RAFT-Stereo iterations, 400 steps.
 """
 
 from configs.ordering_recipe import ARCHITECTURE, ordering_data
@@ -27,16 +22,16 @@ def get_config():
     c = base_config("image_fusion")
     c.model.update({k: v for k, v in ARCHITECTURE.items() if k != "valid_iters"})  # the frozen RAFT-Stereo's
     c.image_fusion.stereo_checkpoint = "out/ordering/weights/raft_stereo.npz"  # the first model's weights
-    c.image_fusion.image_weight = 15.0  # the release's 150, lowered (module doc)
-    c.image_fusion.disparity_predictions = "sequence"  # pinned: the demo weights' form (the recipe: "last")
+    c.image_fusion.image_weight = 1.0  # configs/image_fusion.py (the paper adds its two terms)
+    c.image_fusion.disparity_predictions = "last"  # configs/image_fusion.py (the paper's L_gt)
     c.image_fusion.start = "raft_fnet"  # configs/image_fusion.py (the paper)
-    c.image_fusion.encoder_norm = "batch"  # pinned: the demo weights' (module doc; the recipe: "instance")
+    c.image_fusion.encoder_norm = "instance"  # configs/image_fusion.py (the paper's encoder table)
     c.image_fusion.photometric = "paper"  # configs/image_fusion.py
     c.image_fusion.photometric_views = "both"
     c.loss.weighting = "paper"
     c.frozen = (r"^stereo/", r"/\w+_bn\d/", r"^fusion/encoder/(conv1|norm1|layer1\.\d)/")  # the stem: module doc
     c.train_iters = 8
-    c.num_steps = 200
+    c.num_steps = 400
     c.batch_size = 4
     c.log_every = 20
     c.checkpoint_every = 50

@@ -5,13 +5,14 @@ The experiment trains it as
 `train.py --config configs/ordering_raft_stereo.py --workdir out/ordering/raft_stereo`, its weights extracted to
 `out/ordering/weights/raft_stereo.npz` (float16).
 
-Data and architecture: `configs/ordering_recipe.py` (the rig's geometry, 240 x 320 renders under the four
-lighting conditions and the SceneFlow samples; hidden 64, 1/8 features, 2 GRU levels).  The three models'
-steps are sized so that the whole experiment runs in about 2 hours on 2 CPU cores (at most 3 hours per
-model; doubling the steps is the first lever, README "The paper's ordering in miniature").
+Data and architecture: `configs/ordering_recipe.py` (world-like renders at 240 x 320 under the four lighting
+conditions and the SceneFlow samples; hidden 64, 1/8 features, 2 GRU levels).
 Recipe: the RAFT-Stereo recipe's optimiser (AdamW, one-cycle, clip 1.0) at learning rate 4e-4 (reference notes
-Sec. 7), batch 4, crops 160 x 224 of the 240 x 320 renders (the evaluation's scale), 8 train iterations, 1200
-steps (3.2 s a step on a 2-core AMD EPYC Zen 5, 4.9 s on a Zen 3).
+Sec. 7), batch 4, crops 160 x 224 of the 240 x 320 renders (the evaluation's scale), 8 train iterations, 3000
+steps (about 3 hours on 2 CPU cores: the budget of a demo model).  The paper's RAFT-Stereo is pretrained on
+real RGB photographs, which is why it copes with grey, NIR-like inputs; this one gets what such a model has
+seen, without the evaluation's NIR renders: RAFT-Stereo's colour jitter of the RGB pair plus random grayscale
+and per-channel gains (`data.color_augment`, rgbnir_jax/data/color_augment.py).
 """
 
 from configs.ordering_recipe import ARCHITECTURE, ordering_data
@@ -22,11 +23,12 @@ def get_config():
     c = base_config("raft_stereo")
     c.model.update(ARCHITECTURE)
     c.train_iters = 8
-    c.num_steps = 1200
+    c.num_steps = 3000
     c.batch_size = 4
     c.log_every = 20
     c.checkpoint_every = 100
     c.keep_checkpoints = 2
     c.optim.learning_rate = 4e-4
     ordering_data(c, seed=0)
+    c.data.color_augment = True  # grayscale, per-channel gains, colour jitter of the RGB pair (module doc)
     return c

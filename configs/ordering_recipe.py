@@ -3,9 +3,11 @@ demo weights): the RAFT-Stereo architecture, the training size and the data.  Co
 the configs import it as `configs.ordering_recipe` (from the repository root, where train.py and the
 experiments run); nothing in `rgbnir_jax` imports it.
 
-Data: procedural scenes with the released rig's geometry (focal length 1.2 W, 133 mm baseline, depths
-1.2-30 m: `rgbnir_jax.contract.RIG_*`) rendered at the default evaluation sequence's 240 x 320 under the four
-lighting conditions in turn (a fresh render per epoch: the paper's dynamic augmentation), plus the SceneFlow
+Data: world-like procedural scenes (`style="world"`: disparities up to a third of the width, slanted and curved
+surfaces, thin structures, natural-image textures, photometrically different views:
+`acquisition/synthetic/world.py`, which gives each choice's reason) with the released rig's lighting model,
+rendered at the default evaluation sequence's 240 x 320 under the four lighting conditions in turn (a fresh
+render per epoch: the paper's dynamic augmentation), plus the SceneFlow
 sample frames of `$RGBNIR_SHARED/data/sceneflow_sampler` (else ../shared; left out when absent) rendered the
 same way, 1 item in 10.  Crops 160 x 224 of the renders: the evaluation's scale, a smaller window.
 Architecture: hidden 64, features at 1/8 (n_downsample 3: 30 x 40 cells at 240 x 320; 1/4 would put the default
@@ -39,7 +41,8 @@ def sceneflow_sampler() -> str:
 
 def ordering_data(c: ml_collections.ConfigDict, *, seed: int) -> None:
     """Set `c.data` to the ordering models' data (module docstring), procedural scenes drawn from `seed`."""
-    scenes = dict(num_scenes=NUM_SCENES, height=SIZE[0], width=SIZE[1], seed=seed, render=True, geometry="rig")
+    scenes = dict(num_scenes=NUM_SCENES, height=SIZE[0], width=SIZE[1], seed=seed, render=True, geometry="rig",
+                  style="world")
     c.data.train = procedural_source(**scenes)
     if sceneflow_sampler():
         c.data.mixed = [procedural_source(**scenes, weight=1.0 - SCENEFLOW_WEIGHT),
