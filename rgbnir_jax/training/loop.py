@@ -79,8 +79,7 @@ def build_training(config) -> TrainingSetup:
         warmup_fraction=config.optim.warmup_fraction, clip_norm=config.optim.clip_norm)
     state = sharding.put_replicated(create_state(variables, optimizer, config.seed), rep)
     step_fn = make_train_step(loss_fn=task.loss_fn, optimizer=optimizer, schedule=schedule, labels=labels,
-                              state_sharding=rep, batch_sharding=split, accum_steps=config.accum_steps,
-                              static=config.to_json_best_effort(sort_keys=True))  # all the step closes over
+                              state_sharding=rep, batch_sharding=split, accum_steps=config.accum_steps)
     return TrainingSetup(task, labels, state, step_fn, rep, split)
 
 

@@ -90,12 +90,11 @@ def train_step(state: TrainState, batch: dict, *, loss_fn: Callable, optimizer: 
 
 
 def make_train_step(*, loss_fn: Callable, optimizer: optax.GradientTransformation, schedule: optax.Schedule,
-                    labels: Any, state_sharding: Any, batch_sharding: Any, accum_steps: int = 1,
-                    static: str | None = None) -> Callable:
+                    labels: Any, state_sharding: Any, batch_sharding: Any, accum_steps: int = 1) -> Callable:
     """`jit(train_step)` with the state donated, the state replicated and the batch split along its first
     axis (`state_sharding`, `batch_sharding` from `rgbnir_jax.training.sharding`).  Compiles once per batch
     shape, on the CPU with `memory.TRAIN_STEP_CPU_OPTIONS` (a resumed run loads it from the command lines'
-    compilation cache, `rgbnir_jax.cli.compile_cache`).  `static` is not used (accepted for existing callers)."""
+    compilation cache, `rgbnir_jax.cli.compile_cache`)."""
 
     def step(state, batch):
         return train_step(state, batch, loss_fn=loss_fn, optimizer=optimizer, schedule=schedule, labels=labels,

@@ -1,8 +1,8 @@
 """What each config trains: its variables and its loss, as `Task(init_variables, loss_fn)`.
 
 `make_task(cfg)` is the trainer's setup of the model: it resolves the config's "auto" settings once (its
-`compute_dtype` and `kernels` become the concrete values, in `cfg` itself, so the run's `config.json`, the
-printed line and the step's static key hold what ran) and hands each task the resolved `Kernels`.
+`compute_dtype` and `kernels` become the concrete values, in `cfg` itself, so the run's `config.json` and
+the printed line hold what ran) and hands each task the resolved `Kernels`.
 
 `loss_fn(params, model_state, batch, key) -> (loss, metrics)` is pure.  `batch` holds device arrays:
 `rgb_left`, `rgb_right` (B, H, W, 3) and `nir_left`, `nir_right` (B, H, W, 1) uint8 0..255 (and for the
