@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import os
 import pathlib
 import time
 from typing import Any, Callable
@@ -192,7 +191,7 @@ def _closers(run: dict, ckpt: Checkpointer, batches, workdir: pathlib.Path) -> l
     if hasattr(batches, "close"):
         closers.append(batches.close)
     if logger is not None and jax.process_index() == 0:
-        closers.append(lambda: _plot(workdir))
+        closers.append(lambda: plot_loss_curve(workdir / "metrics.jsonl", workdir / "loss_curve.png"))
     return closers
 
 
@@ -208,13 +207,3 @@ def _close_all(closers: list[Callable[[], Any]], *, raise_first: bool) -> None:
             failure = failure or err
     if failure is not None and raise_first:
         raise failure
-
-
-def _plot(workdir: pathlib.Path) -> None:
-    """`loss_curve.png` from `metrics.jsonl`, drawn into a hidden file renamed over it (no half-written PNG)."""
-    temp = workdir / f".loss_curve.tmp-{os.getpid()}.png"
-    try:
-        if plot_loss_curve(workdir / "metrics.jsonl", temp) is not None:
-            os.replace(temp, workdir / "loss_curve.png")
-    finally:
-        temp.unlink(missing_ok=True)

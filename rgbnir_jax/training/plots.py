@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import io
 import json
 import pathlib
+
+from rgbnir_jax.files.atomic import write_atomically
 
 __all__ = ["read_metrics", "plot_loss_curve"]
 
@@ -24,7 +27,8 @@ def read_metrics(path: str | pathlib.Path) -> list[dict]:
 
 def plot_loss_curve(metrics_path: str | pathlib.Path, out_path: str | pathlib.Path, *,
                     keys: tuple[str, ...] = ("loss", "epe")) -> pathlib.Path | None:
-    """Plot `keys` against step (log y) into `out_path`; returns the path, or None when there is nothing."""
+    """Plot `keys` against step (log y) into the PNG `out_path` (`write_atomically`: the old picture or the
+    new one, never part of one); returns the path, or None when there is nothing to plot."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -44,7 +48,7 @@ def plot_loss_curve(metrics_path: str | pathlib.Path, out_path: str | pathlib.Pa
     ax.grid(True, alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    out_path = pathlib.Path(out_path)
-    fig.savefig(out_path)
+    png = io.BytesIO()
+    fig.savefig(png, format="png")
     plt.close(fig)
-    return out_path
+    return write_atomically(out_path, png.getvalue())
