@@ -10,8 +10,8 @@ import pytest
 
 import rgbnir_jax
 from rgbnir_jax.data import write_png
+from rgbnir_jax.files import atomic
 from rgbnir_jax.predict import __main__ as cli
-from rgbnir_jax.predict import outputs
 from rgbnir_jax.predict.__main__ import main
 from rgbnir_jax.predict.resume import SETTINGS_FILE, RunRecord, run_settings
 
@@ -71,10 +71,11 @@ def test_a_pair_killed_while_writing_is_redone(tmp_path, counted, monkeypatch, c
         if os.path.basename(dst) == "f1_disp16.png":  # f1's .pfm and .npy are in place, the rest not
             raise KeyboardInterrupt
         real_replace(src, dst)
-    monkeypatch.setattr(outputs.os, "replace", replace)
+    monkeypatch.setattr(atomic.os, "replace", replace)
     assert main(argv) == 130
-    assert list((tmp_path / "out").glob(".*.partial")), "the interrupted write leaves its temporary file"
-    monkeypatch.setattr(outputs.os, "replace", real_replace)
+    assert not list((tmp_path / "out").glob(".*.partial")), "the interrupted write removes its temporary file"
+    (tmp_path / "out" / ".f1_disp16.png.partial").write_bytes(b"half a PNG")  # what a kill leaves behind
+    monkeypatch.setattr(atomic.os, "replace", real_replace)
     assert main(argv) == 0
     assert computed == ["f0", "f1", "f1"]  # f1 again, f0 not
     assert not list((tmp_path / "out").glob(".*.partial"))

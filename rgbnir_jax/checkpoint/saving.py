@@ -8,8 +8,8 @@ Any other suffix is refused.  The metadata always carries `digest` (`digest.tens
 they are stored), which every load checks.  An existing target is replaced only with `overwrite=True`, and
 only when it is one of `save_variables`' own outputs (a file or folder holding its metadata); a non-empty
 folder or a file it did not write is refused either way, so a training workdir or a user's folder is never
-wiped.  Every format is written beside the target under a hidden temporary name and renamed into place, so an
-interrupted or failed save (a full disk) leaves the previous checkpoint as it was.
+wiped.  Every format is written beside the target under a hidden temporary name and renamed into place (files
+by `files.atomic.write_atomically`), so an interrupted or failed save leaves the previous checkpoint as it was.
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ import safetensors.numpy
 
 from rgbnir_jax.checkpoint.convert import variables_to_state_dict
 from rgbnir_jax.checkpoint.digest import DIGEST_KEY, tensor_digest
+from rgbnir_jax.files.atomic import write_atomically
 
 META_FILE = "rgbnir_meta.json"  # inside an orbax directory; `meta_json` inside an .npz
 NPZ_META = "meta_json"
@@ -111,19 +112,19 @@ def check_target(path: pathlib.Path, overwrite: bool) -> None:
 
 
 @contextlib.contextmanager
-def _staged(path: pathlib.Path) -> Iterator[pathlib.Path]:
-    """A hidden temporary path beside `path`, renamed onto it when the block succeeds, removed when it fails."""
-    tmp = path.parent / f".{path.name}.saving-{os.getpid()}"
-    old = path.parent / f".{path.name}.replaced-{os.getpid()}"
+def _staged_folder(path: pathlib.Path) -> Iterator[pathlib.Path]:
+    """A hidden temporary folder beside `path`, swapped in for it when the block succeeds (the old folder put
+    back if the swap fails), removed when the block fails."""
+    tmp, old = (path.parent / f".{path.name}.{what}-{os.getpid()}" for what in ("saving", "replaced"))
     for leftover in (tmp, old):
-        shutil.rmtree(leftover, ignore_errors=True) if leftover.is_dir() else leftover.unlink(missing_ok=True)
+        shutil.rmtree(leftover, ignore_errors=True)
     try:
         yield tmp
         if path.is_dir():
             path.rename(old)  # checked by `check_target`: empty, or our own output
-        os.replace(tmp, path)
+        tmp.rename(path)
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True) if tmp.is_dir() else tmp.unlink(missing_ok=True)
+        shutil.rmtree(tmp, ignore_errors=True)
         if old.exists() and not path.exists():
             old.rename(path)
         raise
@@ -148,15 +149,17 @@ def save_variables(path: str | os.PathLike, variables: Any, metadata: Mapping[st
         tensors = {k: v.astype(np.float16) if v.dtype == np.float32 else v for k, v in tensors.items()}
     meta = json.dumps({**dict(metadata or {}), DIGEST_KEY: tensor_digest(tensors)})
     path.parent.mkdir(parents=True, exist_ok=True)
-    with _staged(path) as tmp:
-        if fmt == "npz":
-            with open(tmp, "wb") as f:
+    if fmt == "npz":
+        def write(tmp):
+            with open(tmp, "wb") as f:  # a file object: np.savez would add .npz to the temporary's name
                 np.savez_compressed(f, **{NPZ_META: np.array(meta)}, **tensors)
-        elif fmt == "safetensors":
-            safetensors.numpy.save_file({k: np.ascontiguousarray(v) for k, v in tensors.items()}, str(tmp),
-                                        metadata={SAFETENSORS_META: meta})
-        else:
-            import orbax.checkpoint as ocp  # only where an orbax folder is met: a slow import
+        write_atomically(path, write)
+    elif fmt == "safetensors":
+        write_atomically(path, safetensors.numpy.save({k: np.ascontiguousarray(v) for k, v in tensors.items()},
+                                                      metadata={SAFETENSORS_META: meta}))
+    else:
+        import orbax.checkpoint as ocp  # only where an orbax folder is met: a slow import
+        with _staged_folder(path) as tmp:
             with ocp.StandardCheckpointer() as checkpointer:
                 checkpointer.save(tmp, variables)
             files = sorted(entry.name for entry in tmp.iterdir())

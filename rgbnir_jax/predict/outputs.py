@@ -1,22 +1,21 @@
 """What `rgbnir-stereo` writes per input: the disparity as `.npy`, `.pfm`, a 16-bit PNG, a colour-mapped PNG and,
 with a calibration, a `.ply` point cloud.
 
-Each file is written under a temporary name beside its own (`.<name>.partial`), synced, and renamed over it,
-so a file with an output's name is always complete: an interrupted run leaves at most a `.partial` file,
-which the rerun replaces."""
+Each file is written under a temporary name beside its own (`.<name>.partial`), synced, and renamed over it
+(`files.atomic.write_atomically`), so a file with an output's name is always complete; a killed run's
+`.partial` file is replaced by the rerun."""
 
 from __future__ import annotations
 
 import io
-import os
 import pathlib
-from typing import Callable
 
 import cv2
 import numpy as np
 
 from rgbnir_jax.data import write_pfm
 from rgbnir_jax.evaluation.display import disparity_range
+from rgbnir_jax.files.atomic import write_atomically
 
 __all__ = ["write_outputs", "output_paths", "disparity_png16", "png16_losses", "colour_map", "point_cloud",
            "SUFFIXES"]
@@ -92,18 +91,6 @@ def _png_bytes(path: pathlib.Path, image: np.ndarray) -> bytes:
     return encoded.tobytes()
 
 
-def _replace_atomically(path: pathlib.Path, write: Callable[[pathlib.Path], None]) -> None:
-    """`write(temporary path)`, synced to disk, then renamed to `path` (a kill leaves `path` as it was)."""
-    partial = path.with_name(f".{path.name}.partial")
-    write(partial)
-    fd = os.open(partial, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-    os.replace(partial, path)
-
-
 def output_paths(out: pathlib.Path, stem: str) -> list[pathlib.Path]:
     """Every file a pair named `stem` may write under `out` (`SUFFIXES`; the `.ply` only with a calibration)."""
     base = pathlib.Path(out) / stem
@@ -124,7 +111,8 @@ def write_outputs(out: pathlib.Path, stem: str, disparity: np.ndarray, rgb_left:
     npy.parent.mkdir(parents=True, exist_ok=True)
     disparity = np.asarray(disparity, np.float32)
     png16 = disparity_png16(disparity)
-    files = {npy: _npy_bytes(disparity), png16_path: _png_bytes(png16_path, png16),
+    files = {pfm: lambda temp: write_pfm(temp, disparity), npy: _npy_bytes(disparity),
+             png16_path: _png_bytes(png16_path, png16),
              colour_path: _png_bytes(colour_path, colour_map(disparity))}
     losses = png16_losses(disparity, png16)
     counts = {"negative": int(np.count_nonzero(disparity < 0)), "png16_zeros": losses["zeros"],
@@ -133,7 +121,6 @@ def write_outputs(out: pathlib.Path, stem: str, disparity: np.ndarray, rgb_left:
         points, colours = point_cloud(disparity, rgb_left, calibration)
         files[ply] = _ply_bytes(points, colours)
         counts["ply_dropped"] = int(disparity.size - len(points))
-    _replace_atomically(pfm, lambda p: write_pfm(p, disparity))
     for path, data in files.items():
-        _replace_atomically(path, lambda p, data=data: p.write_bytes(data))
+        write_atomically(path, data, temp=path.with_name(f".{path.name}.partial"))
     return [npy, pfm, png16_path, colour_path] + ([ply] if ply in files else []), counts

@@ -18,13 +18,13 @@ replaced: the run stops naming it.
 from __future__ import annotations
 
 import json
-import os
 import pathlib
 
 from rgbnir_jax.evaluation.methods import METHODS as EVAL_METHODS
 from rgbnir_jax.evaluation.methods import MethodRunner
 from rgbnir_jax.evaluation.records import RecordsError, append_record, read_records
 from rgbnir_jax.evaluation.resume import setting_differences as _differences
+from rgbnir_jax.files.atomic import write_atomically
 from rgbnir_jax.predict.outputs import output_paths
 
 SETTINGS_FILE = "rgbnir-stereo.json"
@@ -51,15 +51,6 @@ def run_settings(method: str, models: dict, iters: int | None) -> dict:
             settings["--dtype"] = identity.pop("dtype", None)
             settings[flag] = identity
     return settings
-
-
-def _write_json(path: pathlib.Path, value) -> None:
-    partial = path.with_name(f".{path.name}.partial")
-    with open(partial, "w") as f:
-        json.dump(value, f, indent=1)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(partial, path)
 
 
 class RunRecord:
@@ -94,7 +85,7 @@ class RunRecord:
         for record in records:
             self.last[record["stem"]] = record
         if not settings_path.exists():
-            _write_json(settings_path, {"settings": settings})
+            write_atomically(settings_path, json.dumps({"settings": settings}, indent=1))
         self._file = None
         self._path = records_path
 
