@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import json
 import pathlib
-import runpy
 import statistics
 import time
 
@@ -35,6 +34,7 @@ import orbax.checkpoint as ocp
 from acquisition.synthetic import procedural_scene, render_stereo
 from rgbnir_jax import RAFTStereoConfig, StereoModel, load_stereo_model
 from rgbnir_jax.training.config import architecture
+from rgbnir_jax.training.config_file import load_config
 
 KS = (1, 2, 3, 4, 5, 6, 8, 10, 12, 16, 20, 24, 32)
 
@@ -95,7 +95,7 @@ def load_model(checkpoint: str | None, config_file: str | None) -> StereoModel:
     """A StereoModel from a checkpoint source or a training workdir (see the module doc)."""
     config = None if checkpoint else RAFTStereoConfig.realtime()  # a checkpoint's own is guessed from it
     if config_file:
-        config = architecture(runpy.run_path(config_file)["get_config"]())
+        config = architecture(load_config(config_file))
     path = pathlib.Path(checkpoint) if checkpoint else None
     if path is not None and (path / "checkpoints").is_dir():
         if config is None:

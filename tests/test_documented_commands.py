@@ -19,6 +19,7 @@ block runs as written, with short settings, in a workspace laid out as a new use
 
 from __future__ import annotations
 
+import ast
 import concurrent.futures
 import contextlib
 import io
@@ -38,7 +39,7 @@ import pytest
 
 from conftest import require_shared, xla_flags
 from hardware_libs import fail_if_missing, missing_library
-from train_helpers import REPO, check_one_run
+from train_helpers import REPO, check_one_run, train_command
 
 DOCS = [REPO / "README.md", REPO / "data" / "README.md", REPO / "acquisition" / "README.md",
         *sorted((REPO / "configs").glob("*.py"))]
@@ -346,11 +347,7 @@ TRAIN_MISTAKES = [  # train.py's
 
 
 def test_train_mistakes_are_one_line_and_exit_2(capsys):
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("train_command", REPO / "train.py")
-    train = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(train)
+    train = train_command()
     for args, names in TRAIN_MISTAKES:
         with pytest.MonkeyPatch.context() as mp:
             mp.chdir(REPO)
@@ -362,11 +359,7 @@ def test_train_mistakes_are_one_line_and_exit_2(capsys):
 
 def test_a_demo_config_run_from_another_folder_finds_its_checkpoint(tmp_path, capsys, monkeypatch):
     """The demo configs' `checkpoints/small/...` is the project's; a missing checkpoint fails `--check`."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("train_command", REPO / "train.py")
-    train = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(train)
+    train = train_command()
     monkeypatch.chdir(tmp_path)
     config = str(REPO / "configs" / "demo_feature_fusion.py")
     assert train.main(["train.py", "--config", config, "--workdir", "w", "--check"]) == 0
@@ -382,15 +375,11 @@ def test_a_demo_config_run_from_another_folder_finds_its_checkpoint(tmp_path, ca
 def test_the_configs_docstrings_keep_their_line_continuations_and_the_readmes_paths():
     """`help(config)` shows the commands as written (a raw docstring keeps each `\\`), and the commands use the
     paths the README and the code use: `checkpoints/` for released weights, `out/` for workdirs."""
-    import importlib.util
-
     for path in sorted((REPO / "configs").glob("*.py")):
-        spec = importlib.util.spec_from_file_location(f"config_{path.stem}", path)
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
         source = path.read_text()
         written = source[:source.index('"""', source.index('"""') + 3)]
-        assert module.__doc__.count("\\\n") == written.count("\\\n"), path.name
+        doc = ast.get_docstring(ast.parse(source), clean=False)  # what `help(config)` shows
+        assert doc.count("\\\n") == written.count("\\\n"), path.name
         commands = [c for where, c in COMMANDS if where == f"configs/{path.name}"]
         for command in commands:
             assert "--workdir runs/" not in command, (path.name, command)

@@ -1,7 +1,5 @@
 """`train.py --check --show-batch`: the first training batch drawn into a new PNG whose path is printed."""
 
-import importlib.util
-
 import cv2
 import numpy as np
 import pytest
@@ -9,6 +7,7 @@ from conftest import REPO_ROOT
 
 from rgbnir_jax.training.batch_picture import batch_columns
 from rgbnir_jax.training.config import base_config
+from train_helpers import train_command
 
 SMALL = ["--config.data.train.num_scenes=4", "--config.data.train.height=32", "--config.data.train.width=48",
          "--config.data.crop=(32, 48)", "--config.data.train.style=world", "--config.data.color_augment=True"]
@@ -16,10 +15,7 @@ SMALL = ["--config.data.train.num_scenes=4", "--config.data.train.height=32", "-
 
 @pytest.fixture(scope="module")
 def train():
-    spec = importlib.util.spec_from_file_location("train_command_show_batch", REPO_ROOT / "train.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return train_command()
 
 
 def _run(train, workdir, *flags) -> int:

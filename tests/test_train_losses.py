@@ -8,6 +8,7 @@ import pytest
 from rgbnir_jax.training import losses
 from rgbnir_jax.training.ssim import ssim
 from rgbnir_jax.training.state import one_cycle_schedule, trainable_labels
+from train_helpers import load_config as load_recipe
 
 
 def test_sequence_weights_paper_and_raft_stereo_by_hand():
@@ -24,15 +25,8 @@ def test_sequence_weights_paper_and_raft_stereo_by_hand():
 
 
 def test_the_paper_recipes_use_the_papers_weighting():
-    import importlib.util
-
-    from conftest import REPO_ROOT
-
     for name, want in (("feature_fusion", "paper"), ("image_fusion", "paper"), ("raft_stereo", "raft_stereo")):
-        spec = importlib.util.spec_from_file_location(f"_cfg_{name}", REPO_ROOT / "configs" / f"{name}.py")
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-        assert module.get_config().loss.weighting == want, name
+        assert load_recipe(name).loss.weighting == want, name
 
 
 def test_baselines_name_the_papers_own_citations():
@@ -173,18 +167,12 @@ def test_the_trainer_builds_the_pipeline_the_config_asks_for():
     """The release's disparity shift and Driving-only vertical crop-resize reach the feature-fusion recipe's
     pipeline, this project's own flip and jitter are off by default, and `describe_pipeline` (train.py --check)
     says so."""
-    import importlib.util
-
-    from conftest import REPO_ROOT
     from rgbnir_jax.training.config import base_config
     from rgbnir_jax.training.data import describe_pipeline, pipeline_options
 
     assert pipeline_options(base_config("raft_stereo").data) == {"augment": False, "disparity_shift": False,
                                                                  "vertical_crop_resize": False, "color_augment": False}
-    spec = importlib.util.spec_from_file_location("_cfg_ff", REPO_ROOT / "configs" / "feature_fusion.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    data = module.get_config().data
+    data = load_recipe("feature_fusion").data
     assert pipeline_options(data)["disparity_shift"] and not pipeline_options(data)["augment"]
     assert pipeline_options(data)["vertical_crop_resize"].subsets == ("driving",)
     steps = describe_pipeline(data)
@@ -273,13 +261,3 @@ def test_the_feature_fusion_recipe_trains_real_frames_by_lidar_and_pseudo_ground
                 if s.root == "data/real"] == ["pseudo"]
     assert ff.num_steps == 500_000  # the release's arguments.py
 
-
-def load_recipe(name: str, options: str = ""):
-    import importlib.util
-
-    from conftest import REPO_ROOT
-
-    spec = importlib.util.spec_from_file_location(f"_recipe_{name}", REPO_ROOT / "configs" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.get_config(options) if options else module.get_config()

@@ -5,21 +5,13 @@ option, and what `train.py --check` says of each recipe."""
 
 from __future__ import annotations
 
-import importlib.util
-
 import numpy as np
 import pytest
 
 from conftest import REPO_ROOT
 from rgbnir_jax.training.config import base_config, folder_source, procedural_source, validate
 from rgbnir_jax.training.data import describe_pipeline, make_training_pipeline
-
-
-def recipe(name: str, options: str = ""):
-    spec = importlib.util.spec_from_file_location(f"_cfg_{name}", REPO_ROOT / "configs" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.get_config(options) if options else module.get_config()
+from train_helpers import load_config as recipe, train_command
 
 
 def small(task: str, **data):
@@ -209,10 +201,7 @@ def test_image_fusion_trains_on_captured_frames_as_an_option(tmp_path):
 
 
 def _check(capsys, config: str) -> str:
-    spec = importlib.util.spec_from_file_location("train_command", REPO_ROOT / "train.py")
-    train = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(train)
-    assert train.main(["train.py", f"--config={config}", "--workdir", "w", "--check"]) == 0
+    assert train_command().main(["train.py", f"--config={config}", "--workdir", "w", "--check"]) == 0
     return capsys.readouterr().out
 
 

@@ -3,6 +3,7 @@ flags for subprocess runs, and readers of what a run leaves in its workdir."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import pathlib
@@ -28,8 +29,17 @@ TINY_RUN = {
 }
 
 
-def load_config(name: str):
-    return load_config_file(REPO / "configs" / f"{name}.py")
+def load_config(name: str, option: str = ""):
+    """`get_config(option)` of configs/NAME.py, read by the trainer's one config reader."""
+    return load_config_file(REPO / "configs" / f"{name}.py", option)
+
+
+def train_command():
+    """train.py as a module: its `main(argv)` runs the command in this process."""
+    spec = importlib.util.spec_from_file_location("train_command", REPO / "train.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def set_dotted(c, settings: dict):
