@@ -29,10 +29,10 @@ import time
 
 import jax
 import numpy as np
-import orbax.checkpoint as ocp
 
 from acquisition.synthetic import procedural_scene, render_stereo
 from rgbnir_jax import RAFTStereoConfig, StereoModel, load_stereo_model
+from rgbnir_jax.training.checkpointing import read_run_state
 from rgbnir_jax.training.config import architecture
 from rgbnir_jax.training.config_file import load_config
 
@@ -100,11 +100,7 @@ def load_model(checkpoint: str | None, config_file: str | None) -> StereoModel:
     if path is not None and (path / "checkpoints").is_dir():
         if config is None:
             raise ValueError(f"checkpoint {path} is a training workdir: pass its --config-file")
-        manager = ocp.CheckpointManager((path / "checkpoints").absolute(), item_names=("state", "data"))
-        step = manager.latest_step()
-        if step is None:
-            raise ValueError(f"checkpoint {path} holds no training checkpoint")
-        state = manager.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore()))["state"]
+        state = read_run_state(path)[1]
         variables = {"params": state["params"], **state["model_state"]}
         return StereoModel(config, jax.tree_util.tree_map(jax.numpy.asarray, variables))
     return load_stereo_model(checkpoint, config)

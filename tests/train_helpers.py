@@ -100,12 +100,9 @@ def flat_params(tree) -> dict[str, np.ndarray]:
 
 
 def restored_params(workdir, step: int):
-    import orbax.checkpoint as ocp
+    from rgbnir_jax.training.checkpointing import read_run_state
 
-    mngr = ocp.CheckpointManager(pathlib.Path(workdir).absolute() / "checkpoints", item_names=("state", "data"))
-    out = mngr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore()))
-    mngr.close()
-    return out["state"]["params"]
+    return read_run_state(workdir, step)[1]["params"]
 
 
 def free_port() -> int:

@@ -26,7 +26,7 @@ from typing import Any, Iterator
 import jax
 import orbax.checkpoint as ocp
 
-__all__ = ["Checkpointer", "CheckpointSaveError", "Restored", "abstract_like"]
+__all__ = ["Checkpointer", "CheckpointSaveError", "Restored", "abstract_like", "read_run_state"]
 
 DAMAGED_DIR = "checkpoints.damaged"
 
@@ -189,6 +189,27 @@ class Checkpointer:
 
     def close(self) -> None:
         self.manager.close()
+
+
+def read_run_state(workdir: str | pathlib.Path, step: int | None = None) -> tuple[int, dict]:
+    """`(step, state)` of run `workdir`'s checkpoint `step` (default the latest): the saved `TrainState` as a
+    dict of host arrays (`params`, `model_state`, ...).  FileNotFoundError when there is none, ValueError
+    naming the step when it cannot be read."""
+    folder = pathlib.Path(workdir) / "checkpoints"
+    manager = ocp.CheckpointManager(folder.absolute(), item_names=("state", "data"))
+    try:
+        step = manager.latest_step() if step is None else step
+        if step is None:
+            raise FileNotFoundError(f"{folder}: no checkpoint")
+        try:
+            state = manager.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore()))["state"]
+        except Exception as err:  # noqa: BLE001 -- a damaged or partial checkpoint folder
+            raise ValueError(f"{folder / str(step)}: checkpoint step {step} cannot be read "
+                             f"({type(err).__name__}: {' '.join(str(err).split())[:200]}); pick an intact one "
+                             "with --step") from err
+    finally:
+        manager.close()
+    return int(step), state
 
 
 def abstract_like(tree: Any) -> Any:

@@ -17,10 +17,10 @@ import pathlib
 import sys
 
 import ml_collections
-import orbax.checkpoint as ocp
 
 from rgbnir_jax.checkpoint import save_variables
 from rgbnir_jax.checkpoint.saving import check_target
+from rgbnir_jax.training.checkpointing import read_run_state
 from rgbnir_jax.training.config import architecture, hsvnet_architecture
 from rgbnir_jax.training.data import describe_pipeline
 
@@ -35,26 +35,14 @@ def extract(workdir, out, *, step: int | None = None, half: bool = False, overwr
         raise FileNotFoundError(f"{workdir}: no config.json (not a train.py workdir?)")
     check_target(pathlib.Path(out).absolute(), overwrite)  # before the restore: refuse early
     cfg = ml_collections.ConfigDict(json.loads((workdir / "config.json").read_text()))
-    manager = ocp.CheckpointManager((workdir / "checkpoints").absolute(), item_names=("state", "data"))
-    try:
-        step = manager.latest_step() if step is None else step
-        if step is None:
-            raise FileNotFoundError(f"{workdir / 'checkpoints'}: no checkpoint")
-        try:
-            state = manager.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore()))["state"]
-        except Exception as err:  # noqa: BLE001 -- a damaged or partial checkpoint folder
-            raise ValueError(f"{workdir / 'checkpoints' / str(step)}: checkpoint step {step} cannot be read "
-                             f"({type(err).__name__}: {' '.join(str(err).split())[:200]}); pick an intact one "
-                             "with --step") from err
-    finally:
-        manager.close()
+    step, state = read_run_state(workdir, step)
     variables = {"params": state["params"], **state.get("model_state", {})}
     if cfg.task == "image_fusion":
         variables = {c: v["fusion"] for c, v in variables.items() if "fusion" in v}
         kind, config = "image_fusion", dataclasses.asdict(hsvnet_architecture(cfg))
     else:
         kind, config = cfg.task, dataclasses.asdict(architecture(cfg))
-    meta = {"kind": kind, "config": config, "step": int(step), "trained": training_record(cfg, int(step))}
+    meta = {"kind": kind, "config": config, "step": step, "trained": training_record(cfg, step)}
     return save_variables(out, variables, meta, half=half, overwrite=overwrite)
 
 
