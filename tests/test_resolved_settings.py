@@ -66,6 +66,20 @@ def test_the_trainer_prints_and_records_the_resolved_values(plain_cpu, tmp_path,
     assert (config.compute_dtype, config.kernels) == ("float32", "cpu")  # resolved in the config it was given
 
 
+
+def test_run_json_records_the_resolved_values_the_trainer_prints(accelerator, tmp_path, capsys):
+    from rgbnir_jax.training.loop import train
+
+    train(tiny_config(compute_dtype="auto", kernels="auto"), tmp_path, stop_after_steps=1)
+    line = next(l for l in capsys.readouterr().err.splitlines() if l.startswith("raft_stereo: compute_dtype"))
+    assert line == "raft_stereo: compute_dtype bfloat16 (auto), kernels xla (auto) (lax operations, JAX's autodiff)"
+    run = json.loads((tmp_path / "run.json").read_text())
+    assert (run["compute_dtype"], run["kernels"], run["kernel_formulation"]) == (
+        "bfloat16", "xla", "lax operations, JAX's autodiff")
+    recorded = json.loads((tmp_path / "config.json").read_text())
+    assert (recorded["compute_dtype"], recorded["kernels"]) == ("bfloat16", "xla")
+
+
 REFUSED = {
     "RAFTStereo": lambda k: RAFTStereo(TINY, kernels=k),
     "BasicEncoder": lambda k: BasicEncoder(output_dim=32, kernels=k),

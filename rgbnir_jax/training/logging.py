@@ -1,5 +1,6 @@
-"""What a run leaves in its workdir besides checkpoints: `config.json` (resolved config), `git.txt` (the
-revision and whether the tree was dirty), `metrics.jsonl` (one JSON object per logged step, at least `step`
+"""What a run leaves in its workdir besides checkpoints: `config.json` (resolved config), `run.json` (the
+devices, parameter counts, resumed step, and the precision and kernel set the run computes with), `git.txt`
+(the revision and whether the tree was dirty), `metrics.jsonl` (one JSON object per logged step, at least `step`
 and `loss`), TensorBoard event files under `tb/`, and a tqdm progress bar with loss and throughput.
 Only process 0 writes; the others log nothing.
 

@@ -23,7 +23,7 @@ from rgbnir_jax.training.memory import compile_step
 from rgbnir_jax.training.plots import plot_loss_curve
 from rgbnir_jax.training.state import create_state, make_optimizer, param_paths, trainable_labels
 from rgbnir_jax.training.step import make_train_step
-from rgbnir_jax.training.tasks import make_task
+from rgbnir_jax.training.tasks import machine_record, make_task
 
 __all__ = ["train", "NonFiniteError"]
 
@@ -136,7 +136,7 @@ def _steps(config, workdir: pathlib.Path, stop_after_steps: int, setup: Training
         "processes": jax.process_count(), "devices": jax.device_count(), "local_devices": jax.local_device_count(),
         "platform": jax.devices()[0].platform, "parameters": _count(state.params), "trainable": trainable_n,
         "frozen_paths": [p for p, l in zip(param_paths(state.params), flat_labels) if l == "frozen"],
-        "resumed_from": start})
+        "resumed_from": start, **machine_record(setup.task.kernels)})
     logger.message(f"{sharding.describe()}; {_count(state.params) / 1e6:.3f}M parameters "
                    f"({trainable_n / 1e6:.3f}M trainable); starting at step {start}"
                    + (f" (resumed from checkpoint step {start})" if resumed is not None else ""))

@@ -1,8 +1,8 @@
-"""What each config trains: its variables and its loss, as `Task(init_variables, loss_fn)`.
+"""What each config trains: its variables and its loss, as `Task(init_variables, loss_fn, kernels)`.
 
 `make_task(cfg)` is the trainer's setup of the model: it resolves the config's "auto" settings once (its
-`compute_dtype` and `kernels` become the concrete values, in `cfg` itself, so the run's `config.json` and
-the printed line hold what ran) and hands each task the resolved `Kernels`.
+`compute_dtype` and `kernels` become the concrete values, in `cfg` itself, so the printed line, the run's
+`config.json` and its `run.json` (`machine_record`) hold what ran) and hands each task the resolved `Kernels`.
 
 `loss_fn(params, model_state, batch, key) -> (loss, metrics)` is pure.  `batch` holds device arrays:
 `rgb_left`, `rgb_right` (B, H, W, 3) and `nir_left`, `nir_right` (B, H, W, 1) uint8 0..255 (and for the
@@ -31,13 +31,15 @@ from rgbnir_jax.ops import Kernels, kernel_set
 from rgbnir_jax.training import losses
 from rgbnir_jax.training.config import architecture, hsvnet_architecture
 
-__all__ = ["Task", "TASKS_BY_KIND", "make_task", "resolve_machine_settings", "build", "hsvnet_start", "real_frames"]
+__all__ = ["Task", "TASKS_BY_KIND", "make_task", "resolve_machine_settings", "machine_record", "build", "hsvnet_start",
+           "real_frames"]
 
 
 @dataclasses.dataclass(frozen=True)
 class Task:
     init_variables: Callable[[], Any]  # () -> {'params': ..., 'batch_stats': ...}
     loss_fn: Callable  # (params, model_state, batch, key) -> (loss, metrics)
+    kernels: Kernels  # the resolved kernel set and precision the networks compute with
 
 
 def real_frames(batch):
@@ -109,7 +111,7 @@ def raft_stereo_task(cfg, kernels: Kernels) -> Task:
                                  all_predictions=True)
         return _supervised(-flow.astype(jnp.float32), batch, cfg, key, left=left, right=right)
 
-    return Task(init, loss_fn)
+    return Task(init, loss_fn, kernels)
 
 
 def feature_fusion_task(cfg, kernels: Kernels) -> Task:
@@ -130,7 +132,7 @@ def feature_fusion_task(cfg, kernels: Kernels) -> Task:
             left, right = (jnp.concatenate(pair, -1) for pair in ((images[0], images[2]), (images[1], images[3])))
         return _supervised(-flow.astype(jnp.float32), batch, cfg, key, left=left, right=right)
 
-    return Task(init, loss_fn)
+    return Task(init, loss_fn, kernels)
 
 
 def hsvnet_start(cfg):
@@ -213,7 +215,7 @@ def image_fusion_task(cfg, kernels: Kernels) -> Task:
         loss = section.image_weight * photo + section.disparity_weight * disp_loss
         return loss, {**metrics, "image_loss": photo, "disparity_loss": disp_loss}
 
-    return Task(init, loss_fn)
+    return Task(init, loss_fn, kernels)
 
 
 def build(kind: str, arch: Any, cfg, kernels: Kernels, **options):
@@ -224,16 +226,22 @@ def build(kind: str, arch: Any, cfg, kernels: Kernels, **options):
     return model_kind(kind).module_with(arch, kernels, **options)
 
 
+def machine_record(kernels: Kernels) -> dict:
+    """What a run computes with, as the trainer prints it and `run.json` records it."""
+    return {"compute_dtype": kernels.dtype.name, "kernels": kernels.name, "kernel_formulation": kernels.formulation}
+
+
 def resolve_machine_settings(cfg) -> Kernels:
     """The run's kernel set in its precision, `kernel_set(cfg.kernels, cfg.compute_dtype)`, with both
     settings written back into `cfg` as the concrete values ("auto" -> e.g. "cpu", "bfloat16"); says on
     stderr what the machine got."""
     asked = {"compute_dtype": cfg.compute_dtype, "kernels": cfg.kernels}
     kernels = kernel_set(cfg.kernels, cfg.compute_dtype)
-    cfg.compute_dtype, cfg.kernels = kernels.dtype.name, kernels.name
+    got = machine_record(kernels)
+    cfg.compute_dtype, cfg.kernels = got["compute_dtype"], got["kernels"]
     note = {key: " (auto)" if value == "auto" else "" for key, value in asked.items()}
-    print(f"{cfg.task}: compute_dtype {cfg.compute_dtype}{note['compute_dtype']}, kernels {cfg.kernels}"
-          f"{note['kernels']} ({kernels.formulation})", file=sys.stderr)
+    print(f"{cfg.task}: compute_dtype {got['compute_dtype']}{note['compute_dtype']}, kernels {got['kernels']}"
+          f"{note['kernels']} ({got['kernel_formulation']})", file=sys.stderr)
     return kernels
 
 
