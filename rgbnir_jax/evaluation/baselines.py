@@ -1,27 +1,14 @@
 """The CVPR 2025 paper's other baselines: registered so `eval.py` lists them, skipped with where their weights are.
 
-Each needs its authors' trained network (or, for the VGG-based fusion, an ImageNet VGG-19 and MATLAB helper code),
-which this project neither has nor implements, so `eval.py` names each in its "skipped" lines and in
-`counts.json` with the reason below.  Sources were looked up in the authors' public repositories:
-
-| name              | what                                                     | code and weights                   |
-| ----------------- | -------------------------------------------------------- | ---------------------------------- |
-| `raft-darkvision` | DarkVisionNet (DVN) RGB-NIR fusion, into RAFT-Stereo     | `megvii-research/DVN` (no weights) |
-| `raft-vgg`        | Li, Wu, Kittler 2018 VGG-19 fusion, into RAFT-Stereo     | `hli1221/imagefusion_deeplearning` |
-| `cs-stereo`       | Zhi et al. 2018 material-aware cross-spectral stereo     | `tiancheng-zhi/cs-stereo`          |
-| `cspd`            | CSPD, Guo et al., IEEE T-ITS 2023 (the paper's bibliography) | not found here                 |
-| `dpsnet`          | DPS-Net, Tian et al., ICCV 2023: polarimetric stereo extending RAFT-Stereo | not found here   |
-
-The two image fusions would feed RAFT-Stereo like every other fused input here (`methods.py`); the paper's
-depth table reports DPSNet at 7.633 m RMSE (reference notes, section 6), which `report.py` shows beside it.
-The paper's "DPSNet" and "CSPD" are the works its bibliography cites: not Im et al.'s 2019
-plane-sweep DPSNet, which an earlier version of this table named from the name alone.
+Each needs its authors' trained network (or, for the VGG-based fusion, an ImageNet VGG-19 and MATLAB helper
+code), which this project neither has nor implements; `eval.py` names each in its "skipped" lines and in
+`counts.json` with the reason below (sources looked up in the authors' public repositories).  The paper's
+depth table reports DPSNet at 7.633 m RMSE, which the report shows beside it.
 """
 
 from __future__ import annotations
 
-# name -> (label, source (paper, code), reason it is skipped).  Kept as plain data: `methods.py` builds the
-# registry rows from it.
+# name -> (label, source (paper, code), reason it is skipped); `methods.py` builds the registry rows from it
 EXTERNAL_BASELINES: dict[str, tuple[str, str, str]] = {
     "raft-darkvision": (
         "RAFT-Stereo / DarkVision fusion",

@@ -1,29 +1,16 @@
 """The standard stereo benchmarks' own metrics, as RAFT-Stereo's `evaluate_stereo.py` computes them.
 
 Per frame, on the scored pixels (finite, positive ground truth, and the non-occluded ones where the benchmark
-gives `mask0nocc.png`):
+gives `mask0nocc.png`): EPE = |d - d*| (px), and the bad-pixel share under the benchmark's threshold
+(`BENCHMARK_RULES`): Middlebury 2014 error > 2 px, ETH3D > 1 px, KITTI 2012 / 2015 D1: > 3 px *and* > 5 % of
+the true disparity (the KITTI devkit's definition; `validate_kitti` tests only > 3 px).  Over frames, EPE is
+the mean of per-image EPEs; the bad share the mean of per-image shares (Middlebury, ETH3D) or pooled over all
+pixels (KITTI), as `evaluate_stereo.py` pools them.
 
-- EPE: |d - d*| in pixels (the end-point error of a horizontal flow).
-- Bad pixels, the benchmark's own threshold (`BENCHMARK_RULES`):
-  - Middlebury 2014: error > 2 px (`validate_middlebury`, "D1" there);
-  - ETH3D two-view: error > 1 px (`validate_eth3d`);
-  - KITTI 2012 / 2015: D1, error > 3 px *and* > 5 % of the true disparity. This is the KITTI devkit's
-    definition; RAFT-Stereo's `validate_kitti` tests only > 3 px.
-
-Pooling over frames follows `evaluate_stereo.py`: EPE is the mean of per-image EPEs for every benchmark; the
-bad-pixel share is the mean of per-image shares for Middlebury and ETH3D (`np.mean(out_list)` of per-image
-means), and pooled over all pixels for KITTI (`np.concatenate(out_list)`).
-
-Two departures from `evaluate_stereo.py`, both chosen because the reference does not do what it means to:
-- Middlebury's non-occluded mask. `validate_middlebury` loads `mask0nocc.png` as `valid` and then keeps
-  pixels with `valid >= -0.5`, which is true of every pixel, so it scores occluded pixels too. We score the
-  non-occluded pixels, which is the mask's purpose and the issue's requirement. `scope="all"` in
-  `benchmark_stats` gives the reference's pixel set; `results.json` carries both.
-- ETH3D's `mask0nocc.png` is applied the same way (`validate_eth3d` ignores it; it keeps every finite pixel
-  below 512 px).
-
-Each frame's statistics are additive (`n`, `sum_abs`, `n_bad`, and the frame's own EPE and bad share), so a
-resumed evaluation pools to the same numbers.
+Departure from the reference: `validate_middlebury` keeps pixels with `mask0nocc >= -0.5`, i.e. every pixel,
+and `validate_eth3d` ignores the mask; here the non-occluded pixels are scored (the mask's purpose), and
+`scope="all"` gives the reference's pixel set (`results.json` carries both).  Per-frame statistics are
+additive, so a resumed evaluation pools to the same numbers.
 """
 
 from __future__ import annotations
@@ -110,13 +97,9 @@ def frame_benchmark_stats(pred, frame: Mapping) -> dict | None:
 
 
 def finish_benchmark(frames: Iterable[Mapping]) -> dict:
-    """`bench_epe`, `bench_bad` (non-occluded) and `bench_epe_all`, `bench_bad_all` over frames of one benchmark.
-
-    `frames`: `frame_benchmark_stats` results.  EPE is the mean of the per-image EPEs; the bad share is pooled
-    over pixels for KITTI and the mean of per-image shares otherwise (module doc).  Frames with no scored pixel
-    are left out; NaN when none is left.  Frames of benchmarks with different rules (a folder holding both
-    Middlebury and ETH3D scenes) get a mean EPE and no bad share (NaN).
-    """
+    """`bench_epe`, `bench_bad` (non-occluded) and `bench_epe_all`, `bench_bad_all` over `frame_benchmark_stats`
+    results, pooled as the module doc says; frames with no scored pixel left out (NaN when none is left).
+    Frames of benchmarks with different rules get a mean EPE and no bad share (NaN)."""
     frames = list(frames)
     out = {}
     for scope, suffix in (("noc", ""), ("all", "_all")):

@@ -35,9 +35,9 @@ DISC_DISPLAY_PX = 5.0  # a sparse point's diameter on the picture
 NO_VALUE = "0.3"  # the grey of pixels without a value
 
 
-def _pyplot():
+def pyplot():
     """matplotlib's pyplot on the Agg backend, imported when the first figure is drawn (a slow import that
-    `eval.py` need not pay before its first frame)."""
+    a command need not pay before its first frame)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -137,7 +137,7 @@ def condition_figure(folder, path, title: str = "") -> pathlib.Path | None:
     if content is None:
         return None
     inputs, methods, panel = content["inputs"], content["methods"], content["panel"]
-    plt = _pyplot()
+    plt = pyplot()
     lo, hi = content["range"]
     kinds = {"image": {}, "gray": {"cmap": "gray", "vmin": 0, "vmax": 255},
              "disparity": {"cmap": plt.get_cmap("turbo").with_extremes(bad=NO_VALUE), "vmin": lo, "vmax": hi},
@@ -182,7 +182,7 @@ def metric_bars(results: dict, path) -> pathlib.Path | None:
         return None
     ncols = 2
     nrows = math.ceil(len(shown) / ncols)
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(nrows, ncols, figsize=(max(8, 0.9 * len(methods)) * ncols / 1.4, 2.6 * nrows),
                              squeeze=False)
     width = 0.8 / len(conditions)

@@ -1,18 +1,13 @@
-"""Each frame of a dataset named by its path relative to the dataset's root, without reading any frame.
+"""Each frame of a dataset named by its path relative to the dataset's root, and fingerprinted, without reading it.
 
-`frame_paths(dataset)` is what `eval.py` records as the frame list of a run (so a rerun on a folder whose
-list of frames changed is refused) and what `rgbnir-stereo --sequence` names its outputs after (subfolders
-mirrored, so two sequences with the same frame names do not overwrite each other).  `frame_fingerprints(dataset)` says
-per frame what its input files are now (each one's size, modification and status-change times), so a
-resumed `eval.py` evaluates a frame whose files changed again.  Both know the readers of `rgbnir_jax.data` by
-the frame tables they keep; for any other dataset they return None.
+`frame_paths(dataset)` is the frame list `eval.py` records (a rerun on a folder whose frames changed is refused)
+and the names `rgbnir-stereo --sequence` writes its outputs under.  `frame_fingerprints(dataset)` digests each
+frame's input files' sizes and modification and status-change times, so a resumed `eval.py` evaluates a frame
+whose files changed again.  Both know the readers of `rgbnir_jax.data` by their frame tables; for any other
+dataset they return None.
 
-A fingerprint reads no file, only its metadata (`os.stat`): digests of the contents would read every input
-of every frame at each start, most of the work a resumed run skips.  What it misses is a rewrite to the same
-size within one tick of the file system's clock (or with the system clock set back); `cp -p` and `rsync -a`,
-which keep a file's modification time, still change its status-change time (only the kernel sets that one).
-A new owner or mode changes that time too: such a frame is evaluated again, which costs time but never
-reports a wrong number.
+A fingerprint reads only metadata (`os.stat`), not contents: it misses only a rewrite to the same size within
+one tick of the file system's clock; `cp -p` and `rsync -a` still change the status-change time.
 """
 
 from __future__ import annotations

@@ -1,40 +1,24 @@
 """Stereo metrics as pure numpy functions: disparity errors against dense ground truth, depth errors at LiDAR points.
 
 Every metric is computed from additive per-frame statistics (`disparity_stats`, `depth_stats`: counts and sums),
-so frames pool exactly: `finish_*(pool_stats([a, b]))` equals the metric of both frames' pixels together (the
-RMSE is the root of the pooled mean square, not a mean of per-frame RMSEs).  This is what lets the runner store
-one small record per frame and method and resume an interrupted evaluation without changing the result.
+so `finish_*(pool_stats([a, b]))` equals the metric of both frames' pixels together (the RMSE is the root of the
+pooled mean square): the runner stores one small record per frame and method and resumes exactly.
 
-Disparity (pixels, left view): MAE, RMSE, and the share of valid pixels with |d - d*| < 1, 3, 5 px.
+Disparity (pixels, left view): MAE (EPE), RMSE, and the share of valid pixels with |d - d*| < 1, 3, 5 px.
 
-Depth (metres) at LiDAR points:
-- Predicted depth `Z = fx B / (d - (cx_left - cx_right))` (fx px, B metres, d px) for the prediction sampled at
-  the point's pixel; the principal-point offset comes from the calibration's `K_left` / `K_right`, or a
-  Middlebury-style `doffs` (`principal_point_offset`).  Source: the release, where the paper is silent on the
-  offset (it writes `depth = fx B / disparity`, which is this with cx_left = cx_right): the release projects
-  LiDAR to `d = fx B / Z + cx_left - cx_right` (`dataloader/image_process.py`,
-  `lidar_points_to_disparity_with_cal`) and converts back with this formula
-  (`disparity_points_to_depth_with_cal`), so only this inverse gives its ground truth's own depth.
-- True depth: the point's own Z when the points come as (M, 4) (u, v, d, Z).  The readers give (M, 3)
-  (u, v, d) with `d = fx B / Z + offset` (`rgbnir_jax.data.lidar.project_lidar`), so Z is recovered by the
-  exact inverse with the same fx, B and offset (up to the float32 rounding of the stored d, ~1e-7 relative).
-- The depth rule (`depth_rule` names it in the tables):
-  - capped (`max_depth_m` a number; `DEFAULT_MAX_DEPTH_M` = 80 m unless given): points whose true depth is
-    >= it are left out, predicted depths are clipped to it, and a prediction with no valid depth (not finite,
-    or d at or below the offset) is scored at it and counted: `depth_fail` is the share of scored points where
-    that happened.  80 m and the clipping are the KITTI / Eigen et al. depth-evaluation convention as
-    monodepth2's `evaluate_depth.py` applies it (`MAX_DEPTH = 80`, predictions clipped to it): a convention,
-    not the paper's.  `python eval.py --max-depth M` sets another.
-  - no cap (`max_depth_m=None` or `math.inf`; `python eval.py --max-depth none`): the paper's rule as far as it
-    states one: it reports MAE, RMSE and delta at the LiDAR points and names no depth cap and no failure rule
-    (the release has no test-set evaluation script; its trainers log validation losses only).  Every LiDAR
-    point with a finite positive true depth counts; a failed prediction (no valid depth, as above) has no
-    depth to compare, so it is left out of MAE, RMSE and delta and reported apart: `depth_failures` (count)
-    and `depth_fail` (share of the LiDAR points).
-  A capped frame's statistics also carry the no-cap rule's, under `NO_CAP_PREFIX` (`no_cap_stats` reads
-  them), so the paper's numbers always stand beside numbers made under its rule, whatever the run's cap.
-- MAE, RMSE, and delta_k = share of points with max(Z / Z*, Z* / Z) <= 1.25^k (k = 1, 2, 3): inclusive, as the
-  paper writes its threshold.
+Depth (metres) at LiDAR points: the prediction sampled at the point's pixel, `Z = fx B / (d - offset)` with
+offset = cx_left - cx_right (`depth_from_disparity`); the true depth is the point's own Z ((M, 4) points) or the
+same inverse of its disparity ((M, 3), as the readers project it).  MAE, RMSE, and delta_k = share of points
+with max(Z / Z*, Z* / Z) <= 1.25^k (inclusive, as the paper writes it).  Two depth rules (`depth_rule`):
+- capped (`max_depth_m`, `DEFAULT_MAX_DEPTH_M` = 80 m: the KITTI / Eigen et al. convention as monodepth2's
+  `evaluate_depth.py` applies it, not the paper's): points at or beyond the cap left out, predictions clipped to
+  it, a prediction with no valid depth (not finite, or d at or below the offset) scored at it and counted in
+  `depth_fail`;
+- no cap (`max_depth_m=None` or inf): the paper's rule as far as it states one (no cap, no failure rule): every
+  point with a finite positive true depth counts, failed predictions are left out of MAE, RMSE and delta and
+  reported apart (`depth_failures`, `depth_fail`).
+A capped frame's statistics also carry the no-cap rule's under `NO_CAP_PREFIX` (`no_cap_stats`), so the paper's
+numbers always stand beside numbers made under its rule.
 """
 
 from __future__ import annotations
@@ -58,20 +42,16 @@ DEPTH_METRICS = ("depth_mae", "depth_rmse", "delta1", "delta2", "delta3", "depth
 def depth_cap(max_depth_m) -> float | None:
     """The maximum depth in metres, or None for no cap (`max_depth_m` None or +inf); ValueError naming
     `max_depth_m` for anything else that is not a positive finite number of metres."""
-    if max_depth_m is None:
+    number = isinstance(max_depth_m, (int, float, np.integer, np.floating)) and not isinstance(max_depth_m, bool)
+    if max_depth_m is None or (number and max_depth_m == math.inf):
         return None
-    if isinstance(max_depth_m, bool) or not isinstance(max_depth_m, (int, float, np.integer, np.floating)):
-        raise ValueError(f"max_depth_m must be a positive number of metres or None (no cap), got {max_depth_m!r}")
-    if max_depth_m == math.inf:
-        return None
-    if not (math.isfinite(max_depth_m) and max_depth_m > 0):
+    if not (number and math.isfinite(max_depth_m) and max_depth_m > 0):
         raise ValueError(f"max_depth_m must be a positive number of metres or None (no cap), got {max_depth_m!r}")
     return float(max_depth_m)
 
 
 def depth_rule(max_depth_m) -> str:
-    """One line naming the depth metrics' rule for `max_depth_m` (metres, or None / inf: no cap), for the
-    tables (module doc)."""
+    """One line naming the depth rule of `max_depth_m` (metres, or None / inf: no cap) for the tables."""
     cap = depth_cap(max_depth_m)
     failure = "no valid depth: disparity at or below the principal-point offset, or not finite"
     if cap is None:
@@ -103,16 +83,9 @@ def valid_disparity_mask(gt, valid=None, max_disparity: float | None = None) -> 
 
 
 def disparity_stats(pred, gt, valid=None, max_disparity: float | None = None) -> dict:
-    """Additive statistics of |pred - gt| over the valid pixels of one frame.
-
-    Args:
-      pred: (H, W) predicted disparity, pixels (non-finite predictions count as errors of |gt|, i.e. 0 px).
-      gt: (H, W) ground-truth disparity, pixels, NaN or <= 0 where unknown.
-      valid: optional (H, W) bool mask of pixels to score (e.g. non-occluded).
-      max_disparity: optional; pixels with gt >= this are left out.
-    Returns:
-      dict with `n` (scored pixels), `sum_abs` (px), `sum_sq` (px^2), `n_lt1`, `n_lt3`, `n_lt5`.
-    """
+    """Additive statistics of |pred - gt| over one frame's valid pixels (`valid_disparity_mask`): `n` (scored
+    pixels), `sum_abs` (px), `sum_sq` (px^2), `n_lt1`, `n_lt3`, `n_lt5`.  `pred`, `gt`: (H, W) disparities in
+    pixels, gt NaN or <= 0 where unknown; a non-finite prediction is scored as 0 px."""
     pred, gt = _map(pred, "pred"), _map(gt, "gt")
     if pred.shape != gt.shape:
         raise ValueError(f"pred and gt must have the same shape, got {pred.shape} and {gt.shape}")
@@ -125,10 +98,8 @@ def disparity_stats(pred, gt, valid=None, max_disparity: float | None = None) ->
 
 
 def sample_at_points(pred, uv) -> tuple[np.ndarray, np.ndarray]:
-    """Values of the (H, W) map `pred` at pixel coordinates `uv` (M, 2: u = column, v = row, float pixels).
-
-    The nearest pixel is taken (round half to even); returns (values (M,), inside (M,) bool).
-    """
+    """(values (M,), inside (M,) bool) of the (H, W) map `pred` at the nearest pixel (round half to even) of
+    each of the (M, 2) coordinates `uv` (u = column, v = row, float pixels)."""
     pred = _map(pred, "pred")
     uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
     col, row = np.rint(uv[:, 0]), np.rint(uv[:, 1])
@@ -140,12 +111,9 @@ def sample_at_points(pred, uv) -> tuple[np.ndarray, np.ndarray]:
 
 
 def principal_point_offset(calibration: Mapping) -> float:
-    """`cx_left - cx_right` in pixels, the disparity of a point at infinity, from a calibration dict.
-
-    Read from `K_left` / `K_right` (3x3, the data contract; `mtx_left` / `mtx_right` as the release's HDF5
-    names them), else from a Middlebury-style `doffs` (= cx_right - cx_left, so the offset is `-doffs`:
-    Middlebury's `Z = baseline f / (d + doffs)`), else 0 (rectified cameras with one principal point).
-    """
+    """`cx_left - cx_right` in pixels, the disparity of a point at infinity: from the calibration's 3x3 `K_left` /
+    `K_right` (or the release's `mtx_left` / `mtx_right`), else `-doffs` (Middlebury's `Z = B f / (d + doffs)`),
+    else 0."""
     if not isinstance(calibration, Mapping):
         raise ValueError(f"calibration must be a dict, got {type(calibration).__name__}")
     for left, right in (("K_left", "K_right"), ("mtx_left", "mtx_right")):
@@ -160,14 +128,10 @@ def principal_point_offset(calibration: Mapping) -> float:
 
 
 def depth_from_disparity(disparity, fx: float, baseline_m: float, offset_px: float = 0.0):
-    """`Z = fx B / (d - offset)` in metres (fx px, B metres, d px, offset = cx_left - cx_right px).
-
-    NaN where `d - offset <= 0` or d is not finite (no finite depth).  Source: the release, which converts LiDAR
-    disparity back to depth this way (`dataloader/image_process.py`, `disparity_points_to_depth_with_cal`) and
-    projects with the inverse, `d = fx B / Z + offset` (`lidar_points_to_disparity_with_cal`; here
-    `rgbnir_jax.data.lidar.project_lidar`).  The paper writes `fx B / d`: the same where offset = 0, and silent
-    on the offset of its calibration's two principal points (module doc).
-    """
+    """`Z = fx B / (d - offset)` in metres (fx px, B metres, d px, offset = cx_left - cx_right px); NaN where
+    `d - offset <= 0` or d is not finite.  The release converts LiDAR disparity back to depth this way
+    (`dataloader/image_process.py`, `disparity_points_to_depth_with_cal`) and projects with the inverse,
+    `d = fx B / Z + offset` (`rgbnir_jax.data.lidar.project_lidar`); the paper writes `fx B / d` (offset 0)."""
     if not fx > 0:
         raise ValueError(f"fx must be positive (pixels), got {fx!r}")
     if not baseline_m > 0:
@@ -189,24 +153,20 @@ def _lidar(points) -> np.ndarray:
 
 def depth_stats(pred, lidar_uvd, fx: float, baseline_m: float, *, offset_px: float = 0.0,
                 max_depth_m: float | None = DEFAULT_MAX_DEPTH_M) -> dict:
-    """Additive statistics of the depth error at the LiDAR points of one frame (see the module doc).
+    """Additive statistics of the depth error at the LiDAR points of one frame (module doc).
 
     Args:
       pred: (H, W) predicted disparity of the left view, pixels.
       lidar_uvd: (M, 3) LiDAR points in the left view: u (column), v (row), disparity (px); or (M, 4) with the
-        point's own depth Z in metres as the fourth column.  Without Z the true depth is the exact inverse of
-        the reader's projection, `fx B / (d - offset)`.
+        point's own depth Z in metres as the fourth column.
       fx: focal length, pixels; baseline_m: stereo baseline, metres; offset_px: `cx_left - cx_right`, pixels
         (`principal_point_offset(calibration)`).
-      max_depth_m: the evaluation's maximum depth, metres: points with true depth >= it are left out, predicted
-        depths are clipped to it, and a failed prediction is scored at it.  None or `math.inf`: no cap, and a
-        failed prediction is left out of the errors and only counted (module doc).
+      max_depth_m: the maximum depth, metres; None or `math.inf`: no cap.
     Returns:
-      dict with `n` (points in the errors: every point considered when capped, those with a valid prediction
-      without a cap), `n_points` (without a cap only: the points considered, inside the image with a finite
-      positive true depth), `sum_abs` (m), `sum_sq` (m^2), `n_d1`, `n_d2`, `n_d3` (points within 1.25^k,
-      inclusive), `n_fail` (points where the prediction gives no depth: not finite or d <= offset); with a
-      cap, also the no-cap rule's statistics, each key prefixed with `NO_CAP_PREFIX`.
+      dict with `n` (points in the errors), `n_points` (without a cap only: the points inside the image with a
+      finite positive true depth), `sum_abs` (m), `sum_sq` (m^2), `n_d1`, `n_d2`, `n_d3` (points within
+      1.25^k), `n_fail` (points whose prediction gives no depth); with a cap, also the no-cap rule's
+      statistics, each key prefixed with `NO_CAP_PREFIX`.
     """
     cap = depth_cap(max_depth_m)
     pts = _lidar(lidar_uvd)
@@ -224,8 +184,7 @@ def depth_stats(pred, lidar_uvd, fx: float, baseline_m: float, *, offset_px: flo
 
 
 def _rule_stats(z_pred: np.ndarray, z_true: np.ndarray, cap: float | None) -> dict:
-    """`depth_stats`' counts and sums for (K,) predicted depths (NaN: failed) and true depths, metres, under
-    `cap` (metres, or None: no cap)."""
+    """`depth_stats`' counts and sums for (K,) predicted (NaN: failed) and true depths, metres, under `cap`."""
     if cap is not None:
         near = z_true < cap
         z_pred, z_true = z_pred[near], z_true[near]
@@ -246,9 +205,8 @@ def _rule_stats(z_pred: np.ndarray, z_true: np.ndarray, cap: float | None) -> di
 
 
 def no_cap_stats(stats: Mapping) -> dict | None:
-    """The no-cap rule's statistics of one frame's (or pooled) `depth_stats`: the prefixed ones of a capped
-    record, the record itself when it was made without a cap (it has `n_points` and no prefixed keys), None
-    for a capped record without them (written before they were kept)."""
+    """The no-cap rule's statistics of (pooled) `depth_stats`: a capped record's prefixed ones, a no-cap record
+    itself (it has `n_points`), None for a capped record written before they were kept."""
     prefixed = {k[len(NO_CAP_PREFIX):]: v for k, v in stats.items() if k.startswith(NO_CAP_PREFIX)}
     if prefixed:
         return prefixed
@@ -283,9 +241,9 @@ def finish_depth(stats: Mapping) -> dict:
     Statistics without `n_points` (the capped rule) count every point as scored."""
     n = stats.get("n", 0)
     points = stats.get("n_points", n)
-    if points == 0:
-        return {name: math.nan for name in DEPTH_METRICS}
     out = {name: math.nan for name in DEPTH_METRICS}
+    if points == 0:
+        return out
     if n:
         out.update({"depth_mae": stats["sum_abs"] / n, "depth_rmse": math.sqrt(stats["sum_sq"] / n),
                     "delta1": stats["n_d1"] / n, "delta2": stats["n_d2"] / n, "delta3": stats["n_d3"] / n})

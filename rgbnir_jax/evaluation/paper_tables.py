@@ -1,19 +1,11 @@
 """The paper's whole tables (`paper_numbers`) beside this project's numbers, under the paper's depth rule.
 
-When: only on the released real test data (`paper_comparison`: the released layout read by
-`rgbnir_jax.data.released`, real captures of the authors' rig).  Next to procedural, SceneFlow, benchmark
-(Middlebury, ETH3D, KITTI), rendered or this project's captured sequences the tables are left out and the
-report says why.
-
-Under which rule: the paper's (no depth cap; a failed prediction, no valid depth, left out of the errors and
-counted apart: `metrics` module doc), whatever cap the run's own tables use.  `report.aggregate` keeps each
-method's numbers under that rule in `results.json` as `PAPER_RULE_KEY` ({depth_mae, depth_rmse, delta1..3,
-depth_fail, depth_failures, depth_points}); this project's cells come from there only, so a capped number never
-stands beside the paper's.  Records made before the no-cap statistics were kept have no such numbers: their
-cells read "-" and the report says to rerun with `--fresh`.
-
-Each table keeps every row the paper gives, run here or not ("-" for this run where it did not run); the
-printed summary (`summary_text`) shows only the rows of the methods run.
+Only on the released real test data (`paper_comparison`); beside any other data the tables are left out and
+the report says why.  This run's cells are always under the paper's rule (no cap; failed predictions left out
+of the errors and counted apart: `metrics`), read from each method's `PAPER_RULE_KEY` entry of `results.json`,
+so a capped number never stands beside the paper's; records without the no-cap statistics read "-" and the
+report says to rerun with `--fresh`.  Each table keeps every row the paper gives ("-" where it did not run
+here); the printed summary (`summary_text`) shows only the rows of the methods run.
 """
 
 from __future__ import annotations
@@ -81,12 +73,11 @@ def paper_rule_values(results: dict, condition: str, name: str) -> dict | None:
     return results.get(condition, {}).get(name, {}).get(PAPER_RULE_KEY)
 
 
-def table_rows(table: PaperTable, results: dict, *, names=None, extra=(), label=_label, short: bool = False
+def table_rows(table: PaperTable, results: dict, *, names=None, short: bool = False
                ) -> tuple[list[str], list[list[str]]]:
     """Header and rows of `table` beside `results` (`results.json`'s dict, or any {condition: {name: values}}).
 
-    Rows: `names` (default every row of the paper's table, in its order) then `extra` (names run but not in
-    the paper's table); `label(name)` is a row's text.  Columns: per metric, this run's value under the paper's
+    Rows: `names` (default every row of the paper's table, in its order).  Columns: per metric, this run's value under the paper's
     rule and the paper's (mAP: the paper's only), then this run's failed points ("k of n", the paper's rule).
     `short`: terse headers for the terminal ("MAE", "paper", ...).
     """
@@ -100,10 +91,10 @@ def table_rows(table: PaperTable, results: dict, *, names=None, extra=(), label=
         header += [f"{name}: paper"] if metric in PAPER_ONLY else [f"{name}: this run", f"{name}: paper"]
     header.append("failed" if short else "failed points: this run")
     rows = []
-    for name in list(table.rows if names is None else names) + [n for n in extra if n not in table.rows]:
+    for name in table.rows if names is None else names:
         ours = paper_rule_values(results, table.condition, name) or {}
         paper = table.rows.get(name, {})
-        row = [label(name)]
+        row = [_label(name)]
         for metric in table.metrics:
             mine = [] if metric in PAPER_ONLY else [_fmt(ours.get(metric), table.digits)]
             row += mine + [_fmt(paper.get(metric), table.digits)]
@@ -130,12 +121,12 @@ def _missing(table: PaperTable, results: dict) -> str:
     return ""
 
 
-def markdown(results: dict, tables=paper_numbers.EVAL_TABLES) -> list[str]:
+def markdown(results: dict) -> list[str]:
     """The lines of results.md's section of the paper's tables (every row of each)."""
     lines = ["## The paper's tables beside this run", "",
              f"- {RULE}; this run's numbers in these tables are under that rule, whatever the tables above use.",
              "- '-' where a method did not run here (the paper's other baselines never run: no weights).", ""]
-    for table in tables:
+    for table in paper_numbers.EVAL_TABLES:
         header, rows = table_rows(table, results)
         why = _missing(table, results)
         lines += [f"### {table.title}", "", f"Source: {table.source}. {table.note}"
@@ -145,10 +136,10 @@ def markdown(results: dict, tables=paper_numbers.EVAL_TABLES) -> list[str]:
     return lines
 
 
-def csv_rows(results: dict, tables=paper_numbers.EVAL_TABLES) -> list[list[str]]:
+def csv_rows(results: dict) -> list[list[str]]:
     """Rows `paper:<table>, method, condition, metric, this run, paper` of every cell of the paper's tables."""
     out = []
-    for table in tables:
+    for table in paper_numbers.EVAL_TABLES:
         for name, paper in table.rows.items():
             ours = paper_rule_values(results, table.condition, name) or {}
             for metric in table.metrics:
@@ -164,14 +155,14 @@ def _aligned(header: list[str], rows: list[list[str]]) -> list[str]:
             for r in [header] + rows]
 
 
-def summary_text(results: dict, tables=paper_numbers.EVAL_TABLES) -> str:
+def summary_text(results: dict) -> str:
     """The printed comparison: each of the paper's tables with a row of the methods run here, under the
     paper's rule, or one line saying the paper reports none of them."""
     lines = [f"\nthe paper's tables ({paper_numbers.PAPER}, released real test set) beside this run, each metric "
              "this run's then the paper's, under the paper's depth rule (no cap; LiDAR points where the prediction "
              "has no valid depth left out of the errors and counted in 'failed'):"]
     shown = 0
-    for table in tables:
+    for table in paper_numbers.EVAL_TABLES:
         names = [n for n in table.rows if n in _ran(results, table.condition)]
         if not names:
             continue

@@ -1,28 +1,15 @@
-"""Pooling the per-frame records into `results.json`, and the tables in the paper's layout (markdown, CSV).
+"""Pooling the per-frame records into `results.json`, and the tables (markdown, CSV).
 
-`results.json` is `{condition: {method: {metric: value}}}`: conditions are the lighting groups present (in
-the order day, night, indoor, dark-indoor, then others) and `all`; metrics are those of `metrics.py` pooled
-over the condition's frames (`depth_fail`: the share of LiDAR points where the prediction gave no valid depth;
-`depth_failures`, `depth_points`: the counts), plus, on the RGB benchmarks, their own `bench_epe` /
-`bench_bad` (non-occluded pixels) and `bench_epe_all` / `bench_bad_all` (every valid pixel) with `bench_rule`
-naming the bad-pixel test (`benchmark_metrics.py`),
-plus `frames` (frames run) and, for SGBM, `density` (mean share of pixels it estimated before hole filling),
-and `paper_rule`: the depth metrics under the paper's rule (no cap, failures apart), whatever the run's cap
-(`paper_tables`).  Undefined values (no ground truth of that kind) are `null`.  Counts of what could not be
-scored go to `counts.json` and the markdown report.
+`results.json` is `{condition: {method: {metric: value}}}`: the lighting groups present (day, night, indoor,
+dark-indoor, then others) and `all`; the metrics of `metrics.py` pooled over the condition's frames, on the RGB
+benchmarks also `bench_epe` / `bench_bad` (non-occluded), `bench_epe_all` / `bench_bad_all` and `bench_rule`
+(`benchmark_metrics.py`), `frames`, for SGBM `density` (mean share of pixels it estimated), and `paper_rule`:
+the depth metrics under the paper's rule whatever the run's cap (`paper_tables`).  Undefined values are `null`;
+what could not be scored goes to `counts.json`.
 
-Tables: one per metric, a row per method (the paper's order: RAFT-Stereo on RGB, NIR, the fusions, feature
-fusion, then the SGBM rows), a column per condition and `all`, and a last column naming the method's source
-(the paper or the original code) and the variant used, e.g. "Awad et al. 2019, ColorPreserveFusion.m (RGB
-variant)".
-
-On the released real test data (`paper_comparison`) the report also carries the paper's whole tables (Table 1,
-the feature-based table, the supplement's day and night tables: `paper_numbers`) beside this run's numbers
-under the paper's depth rule (`paper_tables`), in results.md and as `paper:<table>` rows of the CSV; elsewhere
-it says why they are left out.
-
-Every written and printed depth table states the depth rule it was computed with (`metrics.depth_rule`: the
-80 m cap, another cap, or no cap with failures reported apart).
+Tables: one per metric, a row per method (the registry's order), a column per condition and `all`, and the
+method's source and variant.  Every depth table states its depth rule (`metrics.depth_rule`); on the released
+real test data (`paper_comparison`) the paper's tables follow (`paper_tables`), elsewhere the report says why not.
 """
 
 from __future__ import annotations
@@ -60,8 +47,20 @@ TABLE_METRICS = {  # name: (title, unit, digits)
     "disp_lt1": ("Disparity error < 1 px", "share, higher is better", 3),
     "disp_lt3": ("Disparity error < 3 px", "share", 3), "disp_lt5": ("Disparity error < 5 px", "share", 3),
 }
+
+
 def _clean(value):
     return None if isinstance(value, float) and not math.isfinite(value) else value
+
+
+def _registry_order(names) -> list[str]:
+    """`names` in the method registry's order, unknown ones after it, sorted."""
+    names = set(names)
+    return [m for m in METHODS if m in names] + sorted(names - set(METHODS))
+
+
+def _label(method: str) -> str:
+    return METHODS[method].label if method in METHODS else method
 
 
 def latest_results(records: list[dict]) -> dict[tuple[int, str], dict]:
@@ -74,12 +73,10 @@ def aggregate(records: list[dict]) -> dict:
     results = latest_results(records).values()
     present = {r["condition"] for r in results}
     conditions = [c for c in CONDITIONS if c in present] + sorted(present - set(CONDITIONS))
-    order = [m for m in METHODS if any(r["method"] == m for r in results)]
-    order += sorted({r["method"] for r in results} - set(order))
     out = {}
     for condition in conditions + ["all"]:
         table = {}
-        for method in order:
+        for method in _registry_order(r["method"] for r in results):
             rows = [r for r in results if r["method"] == method and condition in ("all", r["condition"])]
             if not rows:
                 continue
@@ -147,21 +144,11 @@ def table_rows(results: dict, metric: str, sources: dict[str, str] | None = None
     and (`with_source`) the method's source and variant (`method_source`).  The paper's numbers are in their
     own tables (`paper_tables`), beside numbers under the paper's rule only."""
     conditions = list(results)
-    present = {m for c in conditions for m in results[c]}
-    methods = [m for m in METHODS if m in present]
-    methods += sorted(present - set(methods))
     digits = TABLE_METRICS[metric][2]
-    header = ["method"] + conditions
-    rows = []
-    for m in methods:
-        row = [METHODS[m].label if m in METHODS else m]
-        row += [_fmt(results[c].get(m, {}).get(metric), digits) for c in conditions]
-        if with_source:
-            row.append(method_source(m, sources))
-        rows.append(row)
-    if with_source:
-        header.append("source (variant)")
-    return header, rows
+    rows = [[_label(m)] + [_fmt(results[c].get(m, {}).get(metric), digits) for c in conditions]
+            + ([method_source(m, sources)] if with_source else [])
+            for m in _registry_order(m for c in conditions for m in results[c])]
+    return ["method"] + conditions + (["source (variant)"] if with_source else []), rows
 
 
 SUMMARY_NAMES = {"disp_mae": "EPE", "disp_bad1": "bad-1", "disp_bad3": "bad-3", "depth_mae": "depth MAE",
@@ -174,9 +161,8 @@ def summary_rows(overall: dict, metric_names) -> tuple[list[str], list[list[str]
     shown = [m for m in metric_names if any(v.get(m) is not None for v in overall.values())]
     if not shown:
         return [], []
-    methods = [m for m in METHODS if m in overall] + sorted(set(overall) - set(METHODS))
-    rows = [[METHODS[m].label if m in METHODS else m]
-            + [_fmt(overall[m].get(k), TABLE_METRICS[k][2]) for k in shown] for m in methods]
+    rows = [[_label(m)] + [_fmt(overall[m].get(k), TABLE_METRICS[k][2]) for k in shown]
+            for m in _registry_order(overall)]
     return ["method"] + [SUMMARY_NAMES.get(k, k) for k in shown], rows
 
 

@@ -11,6 +11,8 @@ import pathlib
 import shutil
 from typing import Callable
 
+from rgbnir_jax.files.atomic import write_atomically
+
 from . import metrics
 from .frames import frame_fingerprints, frame_list_digest, frame_paths
 from .methods import Method
@@ -69,7 +71,7 @@ def prepare_out(out: pathlib.Path, info: dict, methods: dict[str, dict], fresh: 
             shown = "; ".join(diffs[:4]) + (f"; and {len(diffs) - 4} more" if len(diffs) > 4 else "")
             raise ValueError(f"out: {out} holds results made with other settings ({shown}); pass --fresh to "
                              "start over, or another --out")
-    run_path.write_text(json.dumps({**info, "methods": {**recorded, **methods}}, indent=1))
+    write_atomically(run_path, json.dumps({**info, "methods": {**recorded, **methods}}, indent=1))
 
 
 def drop_changed(out: pathlib.Path, records: list[dict], fingerprints, names, say) -> list[dict]:

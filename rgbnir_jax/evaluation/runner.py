@@ -1,28 +1,18 @@
 """The evaluation loop: frames x methods, one record per (frame, method) appended as it is computed.
 
-Each record is made by `scoring.py` (pure: a frame and a method's output in, the record out); `resume.py`
-checks `run.json`, takes out the records of changed frames and says what is left to compute.
-
-Files under `out/`:
-- `run.json`: what the records were made with: the dataset's identity (its folder), frame count and a digest
-  of its frame list, the run-wide settings (maximum depth, the learned fusion's batching, what the caller
-  adds), and per method every parameter that changes its numbers (`MethodRunner.parameters`: iterations,
-  SGBM's range, each model's weights digest, dtype and config).  A rerun into the same `out` is the same run
-  or refused with one line saying what differs, unless `fresh=True` (which removes only the records and
-  figure data this module wrote).  Methods new to `out` are added to it.
-- `frames.jsonl` (`records.py`): one JSON record per line, synced after each, so an interrupted evaluation
-  loses at most the method it was running.  Kinds: `result` (index, frame_id, condition, method, additive
-  `disparity` / `depth` statistics of `metrics.py` or None, `benchmark` statistics of `benchmark_metrics.py`
-  on a Middlebury / ETH3D / KITTI item or None, seconds, extra), `bad_frame` (unreadable frame
-  and its error), `method_error` (a method that raised on a frame); each with `inputs`, the frame's
-  fingerprint (its files' sizes and times, `frames.frame_fingerprints`) when the dataset's files are known.
-  On a rerun the records already there are kept and only the missing (frame, method) pairs are computed;
-  the records of a frame whose files changed since (a replaced image, a repaired unreadable frame) are taken
-  out first and the frame evaluated again.  A torn last line is dropped, a bad line elsewhere is an error
-  naming it.
-- `figdata/<condition>/`: the inputs, ground truth and every method's disparity of the first frame of each
-  condition (the figure frame), as `.npy`, written before the frame's records so a resumed run has them
-  (and removed with them when that frame's files changed).
+`scoring.py` makes each record (pure); `resume.py` checks `run.json`, takes out the records of frames whose
+files changed and says what is left; `records.py` reads and appends `frames.jsonl`.  Files under `out/`:
+- `run.json`: the dataset's identity, frame count and frame-list digest, the run-wide settings (maximum depth,
+  the learned fusion's batching, the caller's) and per method every parameter that changes its numbers
+  (`MethodRunner.parameters`).  A rerun into `out` is the same run or refused naming what differs, unless
+  `fresh=True` (which removes only what this module wrote); methods new to `out` are added.
+- `frames.jsonl`: one record per line, synced after each.  Kinds: `result` (index, frame_id, condition,
+  method, the `disparity` / `depth` statistics of `metrics.py` and the `benchmark` ones of
+  `benchmark_metrics.py`, each or None, seconds, extra), `bad_frame` (an unreadable frame and its error),
+  `method_error`; each with `inputs`, the frame's fingerprint, where the dataset's files are known.  A rerun
+  computes only the missing (frame, method) pairs.
+- `figdata/<condition>/`: the inputs, ground truth and every method's disparity of the condition's first frame
+  (`.npy`, for `figures.py`), written before the frame's records.
 """
 
 from __future__ import annotations
