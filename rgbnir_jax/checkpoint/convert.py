@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import re
-from typing import Any, Callable, Iterable, Mapping
+from typing import Any, Iterable, Mapping
 
 import jax
 import numpy as np
@@ -21,8 +21,6 @@ from rgbnir_jax.checkpoint.detect import describe_checkpoint, strip_module_prefi
 
 LEAF_TO_TORCH = {"kernel": "weight", "scale": "weight", "bias": "bias", "mean": "running_mean",
                  "var": "running_var"}
-
-
 SHOWN_KEYS = 4  # keys named per kind of mismatch in the error message
 
 
@@ -71,22 +69,11 @@ def path_names(path) -> tuple[str, ...]:
 
 
 def state_dict_to_variables(state_dict: Mapping[str, Any], template: Any, *,
-                            ignore_prefixes: Iterable[str] = (),
-                            alias: Callable[[str], str | None] = reference_alias,
-                            what: str = "checkpoint") -> tuple[Any, LoadReport]:
-    """Fill a variables tree shaped like `template` from a reference state dict.
-
-    Args:
-      state_dict: key -> array under the reference's names (a `module.` prefix is removed).
-      template: the model's variables, or their `jax.eval_shape` structure, giving paths and shapes.
-      ignore_prefixes: key prefixes of modules this configuration never runs (accounted, not loaded).
-      alias: maps a key to the key it duplicates, or None.
-      what: how to name the source in error messages.
-    Returns:
-      `(variables, report)` with numpy float32 leaves.
-    Raises:
-      CheckpointMismatchError: listing missing, unexpected and mis-shaped tensors.
-    """
+                            ignore_prefixes: Iterable[str] = (), what: str = "checkpoint") -> tuple[Any, LoadReport]:
+    """`(variables, report)`: a tree shaped like `template` (the model's variables or their `jax.eval_shape`)
+    with numpy float32 leaves from `state_dict` (reference names; a `module.` prefix removed), the keys under
+    `ignore_prefixes` (modules this configuration never runs) accounted, not loaded.  Raises
+    `CheckpointMismatchError` naming `what` and listing missing, unexpected and mis-shaped tensors."""
     state = strip_module_prefix(state_dict)
     ignore_prefixes = tuple(ignore_prefixes)
     leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
@@ -113,7 +100,7 @@ def state_dict_to_variables(state_dict: Mapping[str, Any], template: Any, *,
             report.counters.append(key)
         elif key.startswith(ignore_prefixes):
             report.ignored.append(key)
-        elif (target := alias(key)) is not None and target in used:
+        elif (target := reference_alias(key)) is not None and target in used:
             if not np.array_equal(np.asarray(state[key]), np.asarray(state[target])):
                 bad_shape.append(f"{key}: differs from {target}, which it should duplicate")
             report.aliases.append(key)

@@ -1,15 +1,10 @@
 """Which of the project's models a state dict holds, told by the keys that only that model has.
 
-The three models share module names (`fnet`, `cnet`, `update_block` in both stereo models; a `fusion` module
-with the same bAFF tensors in the feature-fusion model and in HSVNet), so only these prefixes tell them apart:
-
-- RAFT-Stereo: `cnet.conv1.` (the context encoder's own stem; the feature-fusion model's `cnet` has none,
-  it starts from `conv_pyramid`); the realtime configuration also has `conv2.` and no `fnet.`;
-- the feature-fusion model: `conv_pyramid.` (every configuration) or `fnet_nir.` (NIR's own encoder);
-- HSVNet (image fusion): `channel_reduction.` or `encoder.`.
-
-The names are the reference's and the release's (`module.` removed), which is also what `save_variables`
-writes, so one test covers the released files, the demo weights and saved models alike.
+The models share module names (`fnet`, `cnet`, `update_block`; the same bAFF `fusion` in the feature-fusion model
+and HSVNet), so only these prefixes tell them apart (`SIGNATURES`): RAFT-Stereo `cnet.conv1.` (the realtime
+configuration also has `conv2.` and no `fnet.`), the feature-fusion model `conv_pyramid.` or `fnet_nir.`, HSVNet
+`channel_reduction.` or `encoder.`.  These are the reference's names (`module.` removed), which `save_variables`
+writes too.
 """
 
 from __future__ import annotations

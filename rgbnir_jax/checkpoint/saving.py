@@ -1,14 +1,11 @@
 """Writing a model's variables: the path's suffix picks the format, and saving replaces only what it wrote.
 
-- `NAME.npz`: reference-named tensors (float16 with `half`), the metadata as the `meta_json` entry;
-- `NAME.safetensors`: the same tensors, the metadata under `rgbnir_meta` in the file's header;
-- a path without a suffix: an orbax checkpoint directory, the metadata in `rgbnir_meta.json` inside it.
-
-Any other suffix is refused.  The metadata always carries `digest` (`digest.tensor_digest` of the tensors as
-they are stored), which every load checks.  An existing target is replaced only with `overwrite=True`, and
-only when it is one of `save_variables`' own outputs (a file or folder holding its metadata); a non-empty
-folder or a file it did not write is refused either way, so a training workdir or a user's folder is never
-wiped.  Every format is written beside the target under a hidden temporary name and renamed into place (files
+`NAME.npz` (reference-named tensors, float16 with `half`; the metadata as the `meta_json` entry),
+`NAME.safetensors` (the metadata under `rgbnir_meta` in its header), or a path without a suffix: an orbax
+directory (the metadata in `rgbnir_meta.json` inside); any other suffix is refused.  The metadata carries
+`digest` (`digest.tensor_digest`), which every load checks.  An existing target is replaced only with
+`overwrite=True` and only when `save_variables` wrote it, so a training workdir or a user's folder is never
+wiped.  Every format is written under a hidden temporary name beside the target and renamed into place (files
 by `files.atomic.write_atomically`), so an interrupted or failed save leaves the previous checkpoint as it was.
 """
 

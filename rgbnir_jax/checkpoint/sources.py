@@ -3,7 +3,7 @@
 Reading a file that is not what its name says (truncated, flipped bytes, an orbax folder missing a file, a
 training workdir instead of a model) raises `UnreadableCheckpointError`, a ValueError naming the path and
 what is wrong on one line; a checkpoint `save_variables` wrote is checked against its stored digest
-(`CheckpointCorruptError`).  Saving lives in `saving.py` (re-exported here).
+(`CheckpointCorruptError`).  Saving lives in `saving.py`.
 """
 
 from __future__ import annotations
@@ -18,9 +18,9 @@ import safetensors.numpy
 
 from rgbnir_jax.checkpoint.convert import variables_to_state_dict
 from rgbnir_jax.checkpoint.digest import check_tensor_digest
-from rgbnir_jax.checkpoint.saving import META_FILE, NPZ_META, save_variables, stored_metadata
+from rgbnir_jax.checkpoint.saving import META_FILE, NPZ_META, stored_metadata
 
-__all__ = ["META_FILE", "UnreadableCheckpointError", "read_metadata", "read_state_dict", "save_variables"]
+__all__ = ["UnreadableCheckpointError", "read_metadata", "read_state_dict"]
 
 STATE_DICT_KEYS = ("model_state_dict", "state_dict")  # containers the releases use around the tensors
 
