@@ -56,10 +56,6 @@ class Case:
     flops: Callable[[], float] | None = None  # overrides the cost analysis (e.g. to count scan iterations)
 
 
-def _block(out):
-    return jax.block_until_ready(out)
-
-
 def peak_memory_mb() -> float:
     """Peak memory so far in MiB: the device's peak bytes in use where it says, else this process's max RSS."""
     device = jax.devices()[0]
@@ -72,27 +68,25 @@ def peak_memory_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
+def _flops(compiled) -> float | None:
+    """FLOPs of one call of a compiled program by XLA's cost analysis (loop bodies counted once)."""
+    try:
+        cost = compiled.cost_analysis()
+    except Exception:  # noqa: BLE001 -- cost analysis is best effort
+        return None
+    cost = cost[0] if isinstance(cost, (list, tuple)) and cost else cost
+    return float(cost.get("flops", 0.0)) if cost else None
+
+
 def compiled_flops(fn, *args) -> float:
     """FLOPs of one call of a jitted `fn` by XLA's cost analysis (loop bodies counted once)."""
-    cost = fn.lower(*args).compile().cost_analysis()
-    if isinstance(cost, (list, tuple)):
-        cost = cost[0]
-    return float(cost.get("flops", 0.0))
-
-
-def torch_threads() -> int:
-    """The threads the references get: as many as XLA's CPU client uses (the CPUs this process may run on)."""
-    return len(os.sched_getaffinity(0))
+    return _flops(fn.lower(*args).compile()) or 0.0
 
 
 def _time_once(fn, args) -> float:
     start = time.perf_counter()
-    _block(fn(*args))
+    jax.block_until_ready(fn(*args))
     return time.perf_counter() - start
-
-
-def _start_reference(reference: Reference) -> ReferenceProcess:
-    return ReferenceProcess(reference, torch_threads())
 
 
 def run_case(case: Case) -> dict[str, Any]:
@@ -100,31 +94,22 @@ def run_case(case: Case) -> dict[str, Any]:
     a reference, its median, smallest and peak memory beside ours and `vs_reference` = our median / its median
     (or `reference_error` when it could not run)."""
     fn, args = case.setup()
-    compile_s = None
-    flops = None
-    timed = fn
+    timed, compile_s, flops = fn, None, None
     if hasattr(fn, "lower"):
         start = time.perf_counter()
-        compiled = fn.lower(*args).compile()
+        timed = fn.lower(*args).compile()
         compile_s = time.perf_counter() - start
-        timed = compiled
-        try:
-            cost = compiled.cost_analysis()
-            if isinstance(cost, (list, tuple)):
-                cost = cost[0] if cost else None
-            flops = float(cost.get("flops", 0.0)) if cost else None
-        except Exception:  # noqa: BLE001 -- cost analysis is best effort
-            flops = None
+        flops = _flops(timed)
     if case.flops is not None:
         flops = case.flops()
     reference, reference_error, reference_times, reference_peak, times = None, None, [], None, []
     if case.reference is not None:
-        try:
-            reference = _start_reference(case.reference)
+        try:  # the reference gets as many threads as XLA's CPU client uses
+            reference = ReferenceProcess(case.reference, len(os.sched_getaffinity(0)))
         except ReferenceFailed as err:
             reference_error = str(err)
     try:
-        _block(timed(*args))  # warm-up
+        jax.block_until_ready(timed(*args))  # warm-up
         if reference is not None:
             reference.run()  # its warm-up
         for _ in range(case.repeats):
@@ -140,16 +125,9 @@ def run_case(case: Case) -> dict[str, Any]:
         if reference is not None:
             reference.close()
     median = statistics.median(times)
-    row = {
-        "name": case.name,
-        "compile_s": compile_s,
-        "median_s": median,
-        "min_s": min(times),
-        "runs": case.repeats,
-        "gflops_per_s": (flops / median / 1e9) if flops else None,
-        "peak_mem_mb": peak_memory_mb(),
-        "note": case.note,
-    }
+    row = {"name": case.name, "compile_s": compile_s, "median_s": median, "min_s": min(times), "runs": case.repeats,
+           "gflops_per_s": (flops / median / 1e9) if flops else None, "peak_mem_mb": peak_memory_mb(),
+           "note": case.note}
     if case.units:
         row["throughput"] = f"{case.units_per_call / median:.2f} {case.units}/s"
     if reference_times:

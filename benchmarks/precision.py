@@ -5,8 +5,8 @@ Times, interleaved (every candidate once per round, `--rounds` rounds, medians; 
 RAFT-Stereo inference (the released standard architecture, 256 x 352, 12 iterations, batch 1) and the
 feature-fusion train step (configs/feature_fusion.py, 160 x 352 crop, 4 iterations, batch 1), each in float32
 and in bfloat16, with the `xla` kernels and the `cpu` kernels with and without the bfloat16 matrix-product
-convolutions (the formulation the `cpu` set takes where `ops.machine.bf16_products_pay`).  `--large`: issue
-25's sizes (RAFT-Stereo 544 x 736 / 32 iterations, the step at 320 x 720 / 6), three candidates each (float32
+convolutions (the formulation the `cpu` set takes where `ops.machine.bf16_products_pay`).  `--large`: the kernel
+study's larger sizes (RAFT-Stereo 544 x 736 / 32 iterations, the step at 320 x 720 / 6), three candidates each (float32
 `cpu`, bfloat16 `xla`, bfloat16 `cpu` with the matrix products).  Prints one table and auto's picks; the
 results go to docs/performance.md ("Precision and formulations per CPU").
 """

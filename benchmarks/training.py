@@ -20,6 +20,7 @@ these steps (where the time and the memory go) and what was tried: docs/performa
 from __future__ import annotations
 
 import pathlib
+import types
 
 import jax
 
@@ -33,13 +34,8 @@ from rgbnir_jax.training.loop import build_training
 from rgbnir_jax.training.memory import compile_step
 
 CONFIG_DIR = pathlib.Path(__file__).resolve().parents[1] / "configs"
-CONFIG_PATH = CONFIG_DIR / "feature_fusion.py"
 
 REFERENCE_SOURCES = (RELEASE_ENV, RAFT_STEREO_ENV)  # the references' code (`python -m benchmarks` says how to get it)
-
-
-def _base_config(name: str = "feature_fusion"):
-    return load_config(CONFIG_DIR / f"{name}.py")
 
 
 def _config(h: int, w: int, iters: int | None, name: str = "feature_fusion", dtype: str = "float32"):
@@ -47,7 +43,7 @@ def _config(h: int, w: int, iters: int | None, name: str = "feature_fusion", dty
     weights (timing does not depend on their values), in `dtype`.  The feature-fusion step takes the loss the
     release's step takes (the sequence loss alone; the recipe adds its LiDAR and photometric terms), the
     image-fusion step the release's HSVNet and loss (configs/image_fusion.py's `release_loss`)."""
-    cfg = _base_config(name)
+    cfg = load_config(CONFIG_DIR / f"{name}.py")
     cfg.compute_dtype = dtype
     if name == "feature_fusion":
         cfg.loss.lidar_weight = 0.0
@@ -68,36 +64,19 @@ def _config(h: int, w: int, iters: int | None, name: str = "feature_fusion", dty
     return cfg
 
 
-class _Compiled:
-    """The compiled step as a callable of the batch alone: it threads the (donated) state from call to call."""
-
-    def __init__(self, compiled, owner):
-        self._compiled, self._owner = compiled, owner
-
-    def cost_analysis(self):
-        return self._compiled.cost_analysis()
-
-    def __call__(self, batch):
-        self._owner.state, metrics = self._compiled(self._owner.state, batch)
-        return self._owner.state, metrics
-
-
-class _Lowered:
-    def __init__(self, step_fn, args, owner):
-        self._step_fn, self._args, self._owner = step_fn, args, owner
-
-    def compile(self):
-        return _Compiled(compile_step(self._step_fn, *self._args), self._owner)  # as the trainer compiles it
-
-
 class _Stepper:
-    """`step_fn(state, batch)` (jitted, state donated) seen as `fn(batch)` with `.lower`, for `run_case`."""
+    """`step_fn(state, batch)` (state donated) seen as `fn(batch)`, threading the state from call to call;
+    `lower(batch).compile()` (what `run_case` times) compiles it as the trainer does (`compile_step`)."""
 
     def __init__(self, step_fn, state):
         self.step_fn, self.state = step_fn, state
 
     def lower(self, batch):
-        return _Lowered(self.step_fn, (self.state, batch), self)
+        return types.SimpleNamespace(compile=lambda: _Stepper(compile_step(self.step_fn, self.state, batch),
+                                                              self.state))
+
+    def cost_analysis(self):
+        return self.step_fn.cost_analysis()
 
     def __call__(self, batch):
         self.state, metrics = self.step_fn(self.state, batch)
