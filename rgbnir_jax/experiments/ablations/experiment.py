@@ -1,22 +1,15 @@
 """`python -m rgbnir_jax.experiments.ablations schedules|fusions|encoder [--quick] [--out DIR]`: the paper's
 ablations, each variant trained with a small stated budget and evaluated, tabled beside the paper's numbers.
 
-What a variant changes, the budgets and the paper's numbers: `variants.py`.  Each variant trains with
-`rgbnir_jax.training.loop.train` on procedural RGB-NIR scenes and is evaluated by `rgbnir_jax.evaluation`
-(`evaluate` on a held-out `ProceduralSequence`: disparity EPE and bad-3 against the dense truth, depth MAE,
-RMSE and delta1..3 at its LiDAR-like points under the paper's depth rule, its metrics).
-
-Files under `--out` (default `out/ablations/<ablation>`, one writer at a time, `files.folder_lock`):
-- `ablation.json`: the ablation, the budget and every variant's resolved training config.  A rerun with other
-  settings is refused with one line saying what differs (the rule of `evaluation/runner.py`), unless `--fresh`,
-  which removes what this command wrote there first; variants new to the folder are added.
-- `<variant>/work/`: the training run (resumes from its checkpoint); `<variant>/model.npz`: its weights;
-  `<variant>/eval/`: the evaluation's records (resume too); `<variant>/result.json`: the variant's numbers,
-  written last: a variant that has it is not retrained or re-evaluated.
-- `table.md`, `table.json`: the table in the paper's layout (one row per variant, then the paper's rows not run
-  here: its whole table), the paper's column (MAE / RMSE / delta1..3) labelled beside ours under the paper's
-  depth rule; a `--quick` run's table says first that it is a smoke run, not comparable to the paper, and has
-  no paper column.  The caption names the scenes and conditions scored.
+Each variant (`variants.py`) trains with `training.loop.train` on procedural scenes and is evaluated by
+`evaluation.runner.evaluate` on a held-out `ProceduralSequence`.  Files under `--out` (default
+`out/ablations/<ablation>`, one writer at a time):
+- `ablation.json`: the ablation, the budget and every variant's resolved config; a rerun with other settings is
+  refused naming what differs, unless `--fresh` (removes what this command wrote); new variants are added.
+- `<variant>/work/` (the training run), `model.npz`, `eval/` (both resume), `result.json` (written last: a
+  variant that has it is neither retrained nor re-evaluated).
+- `table.md`, `table.json`: a row per variant, then the paper's rows not run here; ours beside the paper's
+  under the paper's depth rule (a `--quick` run's table says it is a smoke run and has no paper column).
 """
 
 from __future__ import annotations
@@ -40,6 +33,7 @@ from rgbnir_jax.evaluation.runner import evaluate
 from rgbnir_jax.evaluation.sequence import ProceduralSequence
 from rgbnir_jax.experiments.ablations import variants as av
 from rgbnir_jax.experiments.recorded import config_settings, differences
+from rgbnir_jax.files.atomic import write_atomically
 from rgbnir_jax.files.folder_lock import hold_folder
 from rgbnir_jax.inference.loading import load_feature_fusion_model
 from rgbnir_jax.training.config_file import load_config
@@ -88,7 +82,7 @@ def prepare_out(out: pathlib.Path, state: dict, fresh: bool) -> None:
             shown = "; ".join(diffs[:3]) + (f"; and {len(diffs) - 3} more" if len(diffs) > 3 else "")
             raise ValueError(f"out: {out} holds results made with other settings ({shown}); pass --fresh to "
                              "start over, or another --out")
-    path.write_text(json.dumps({**state, "variants": {**recorded, **state["variants"]}}, indent=1))
+    write_atomically(path, json.dumps({**state, "variants": {**recorded, **state["variants"]}}, indent=1))
 
 
 def _last_metrics(work: pathlib.Path) -> dict:
@@ -114,7 +108,7 @@ def run_variant(folder: pathlib.Path, variant: av.Variant, config, budget: av.Bu
               "conditions": {c: t["feature-fusion"] for c, t in table.items() if c != "all"},
               "train": {k: _last_metrics(work).get(k) for k in ("step", "loss", "epe")},
               "seconds": round(time.perf_counter() - start, 1)}
-    (folder / RESULT_FILE).write_text(json.dumps(result, indent=1))
+    write_atomically(folder / RESULT_FILE, json.dumps(result, indent=1))  # a torn one would block the rerun
     return result
 
 

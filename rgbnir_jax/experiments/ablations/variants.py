@@ -1,16 +1,13 @@
-"""What each ablation of `rgbnir_jax.experiments.ablations` trains: its variants, their config changes, the
-paper's numbers beside them, and the two budgets (default and `--quick`).
+"""What each ablation of `rgbnir_jax.experiments.ablations` trains: its variants, the paper's numbers beside them,
+and the two budgets (default and `--quick`).
 
-Every variant starts from `configs/demo_feature_fusion.py` (the feature-fusion recipe at CPU size: frozen
-encoder, GRU and batch norms, trainable fusion, demo RAFT-Stereo start) and changes one thing:
-- `schedules` (paper Table 3, the correlation-volume alternation): `FeatureFusionConfig.schedule` set from the
-  release's `alter_option` names (`rgbnir_jax.models.config.ALTER_OPTIONS`): Fusion, Origin, Nir, Mixed.
-- `fusions` (paper Sec. 4 / supplement, the fusion module): `FeatureFusionConfig.fusion` over
-  `rgbnir_jax.models.attention.FUSIONS` (bAFF, AFF, iAFF, ConCat, add, mul, weight).
-- `encoder` (the supplement's encoder ablation: which RAFT-Stereo checkpoint the model starts from): the demo
-  RAFT-Stereo (`checkpoints/small/raft_stereo.npz`, configs/demo_raft_stereo.py's small model), random weights, and every released standard RAFT-Stereo
-  `.pth` present in `checkpoints/` (those need the released architecture; `raftstereo-realtime.pth` is left
-  out because the feature-fusion model refuses its shared backbone, `FeatureFusionConfig`).
+Every variant is `configs/demo_feature_fusion.py` (the feature-fusion recipe at CPU size) with one change:
+- `schedules` (paper Table 3): `FeatureFusionConfig.schedule` from the release's `alter_option` names
+  (`models.config.ALTER_OPTIONS`): Fusion, Origin, Mixed, Nir;
+- `fusions`: `FeatureFusionConfig.fusion` over `models.attention.FUSIONS` (bAFF, AFF, iAFF, ConCat, add, mul, weight);
+- `encoder` (the supplement's start checkpoint): the small demo RAFT-Stereo, random weights, and every released
+  `raftstereo-*.pth` in `checkpoints/` (with the released architecture; not the realtime one, whose shared
+  backbone the feature-fusion model refuses).
 """
 
 from __future__ import annotations
@@ -28,12 +25,10 @@ BASE_CONFIG = REPO / "configs" / "demo_feature_fusion.py"
 CHECKPOINTS = REPO / "checkpoints"
 DEMO_RAFT = CHECKPOINTS / "small" / "raft_stereo.npz"  # the small model that configs/demo_feature_fusion.py fits
 
-# The paper's numbers: the supplement's three ablation tables (MAE, RMSE, delta1..3 on the real test set, the
-# paper's depth rule), whole, keyed by the variant names below (`rgbnir_jax.evaluation.paper_numbers`, which
-# writes down their source).  AFF, iAFF, the demo and the random start have no paper row.
-PAPER_TABLES = ABLATION_TABLES
+# The supplement's three ablation tables, whole, keyed by the variant names below (AFF, iAFF, the demo and the
+# random start have no paper row)
 PAPER_LABEL = "paper, real test set: MAE (m) / RMSE (m) / delta1 / delta2 / delta3"
-PAPER = {ablation: table.rows for ablation, table in PAPER_TABLES.items()}
+PAPER = {ablation: table.rows for ablation, table in ABLATION_TABLES.items()}
 PAPER_ROW_NAMES = {  # the paper's wording of each alternation (reference-notes.md section 6)
     "Fusion": "fused volume only", "Origin": "RGB-NIR alternation", "Mixed": "fused-RGB-NIR",
     "Nir": "fused-NIR (the paper's choice)",
@@ -42,14 +37,10 @@ PAPER_ROW_NAMES = {  # the paper's wording of each alternation (reference-notes.
 
 @dataclasses.dataclass(frozen=True)
 class Budget:
-    """How much each variant trains and what it is evaluated on.
-
-    steps, batch, crop (H, W px), train_iters: the training run (procedural scenes `scenes` of `scene_size`,
-    rendered under the four lighting conditions in turn).  eval_frames: scenes per lighting condition of the
-    held-out `ProceduralSequence` (seed `eval_seed`, never a training seed) of `eval_size` (H, W px), evaluated
-    with `eval_iters` GRU iterations; eval_conditions: its lighting presets, every one scored.  smoke: a
-    smoke test of the driver, whose table says so and leaves the paper's column out.
-    """
+    """How much each variant trains (steps, batch, crop (H, W px), train_iters, on `scenes` procedural scenes of
+    `scene_size`) and what it is evaluated on (`eval_frames` scenes per condition of `eval_conditions` of the
+    held-out `ProceduralSequence` of `eval_size`, seed `eval_seed`, with `eval_iters` iterations).  smoke: a
+    test of the driver, whose table says so and leaves the paper's column out."""
 
     steps: int
     batch: int
@@ -65,14 +56,11 @@ class Budget:
     smoke: bool = False
 
 
-# Default: the demo recipe's own budget (configs/demo_feature_fusion.py: 300 steps, batch 4, 40 x 72 crops of 96
-# scenes of 48 x 80, 2 iterations per volume), evaluated on 2 held-out scenes per condition at that size with the
-# recipe's 4 inference iterations -- a few minutes per variant on 2 CPU cores.  Our choice, not the paper's
-# (which trains for days on a GPU on SceneFlow and real frames): the numbers rank variants only roughly.
+# Default: the demo recipe's own budget (configs/demo_feature_fusion.py), evaluated on 2 held-out scenes per
+# condition with its 4 inference iterations: our choice, not the paper's; it ranks variants only roughly.
 DEFAULT_BUDGET = Budget(steps=300, batch=4, crop=(40, 72), train_iters=2, scenes=96, scene_size=(48, 80),
                         eval_frames=2, eval_size=(48, 80), eval_iters=4)
-# --quick: a smoke test of the driver (tests/test_experiments_ablations.py), not a measurement; one held-out
-# scene under each of the four conditions, so its table has the full run's columns.
+# --quick: a smoke test of the driver, not a measurement (one scene per condition: the full run's columns)
 QUICK_BUDGET = Budget(steps=2, batch=2, crop=(32, 48), train_iters=1, scenes=4, scene_size=(40, 56),
                       eval_frames=1, eval_size=(32, 48), eval_iters=1, smoke=True)
 QUICK_VARIANTS = {"schedules": ("Nir", "Fusion"), "fusions": ("bAFF", "add"), "encoder": ("demo", "random")}

@@ -1,21 +1,12 @@
 """`python -m rgbnir_jax.experiments.dataset_stats DIR --out OUT`: the figures of the paper's Fig. 2(c) for any
 released-layout folder (the real dataset, a capture, a rendered set, `python -m rgbnir_jax.cli.sample`).
 
-Read from the HDF5 files only (no image is decoded), per frame group `frame/<id>` of every sequence folder
-(`rgbnir_jax.data.released.find_sequences`: a folder holding `*.hdf5`):
-- `condition`: the frame attribute (`day`, `night`, `indoor`, `dark-indoor`; `unknown` where absent);
-- exposure: the `image` group's `rgb_exposure_left` and `nir_exposure_left` (the release; captures in
-  microseconds, renders in relative exposure; shown in the stored unit, not converted);
-- gain: the `image` group's `rgb_gain_left` / `nir_gain_left` (captures, dB) or `rgb_gain` / `nir_gain`
-  (rendered sets, linear); the release's files hold none;
-- LiDAR points: the rows of `lidar/points` that are finite and not all zero (all-zero rows are no return,
-  data/README.md);
-- flagged: frames the reader skips (`frame_filters.frame_error` with its default limits).
-A field a folder lacks is counted as missing and said in the summary, never an error.
-
-Writes into OUT (one writer, `files.folder_lock`): `stats.json` (every count and the per-frame values),
-`summary.md`, and PNG figures (`report.py`): frames per condition, frames per sequence, exposure
-and gain histograms per modality, LiDAR points per frame.
+Read from the HDF5 attributes only, per frame group `frame/<id>` of every sequence folder: the `condition`;
+exposure and gain per modality from the `image` group (`EXPOSURE_KEYS`, `GAIN_KEYS`, in the order tried: the
+capture writer's and the renderer's names; shown in the stored unit); LiDAR returns, the rows of `lidar/points`
+that are finite and not all zero; and the frames the reader skips (`frame_filters.frame_error`).  A field a
+folder lacks is counted as missing, never an error.  Writes into OUT (one writer): `stats.json`, `summary.md`
+and PNG figures (`report.py`).
 """
 
 from __future__ import annotations
@@ -33,12 +24,11 @@ from rgbnir_jax.cli import run_command
 from rgbnir_jax.contract import CONDITIONS, condition_or_unknown
 from rgbnir_jax.data.frame_filters import frame_error
 from rgbnir_jax.data.released import attribute_text, find_sequences
-from rgbnir_jax.experiments.dataset_stats.report import write_figures, write_summary
+from rgbnir_jax.experiments.dataset_stats.report import summary_markdown, write_figures
 from rgbnir_jax.files.folder_lock import hold_folder
 
 PROG = "python -m rgbnir_jax.experiments.dataset_stats"
 MODALITIES = ("rgb", "nir")
-# Where each field lives, in the order tried (module doc; acquisition/storage.py, acquisition/render.py).
 EXPOSURE_KEYS = {m: (f"{m}_exposure_left", f"{m}_exposure") for m in MODALITIES}
 GAIN_KEYS = {m: (f"{m}_gain_left", f"{m}_gain") for m in MODALITIES}
 
@@ -141,7 +131,7 @@ def run(root, out, *, bins: int = 20, progress: bool = True) -> dict:
         figures = write_figures(out, summary)
         summary["figures"] = [p.name for p in figures]
         (out / "stats.json").write_text(json.dumps({**summary, "per_frame": collected["sequences"]}, indent=1))
-        write_summary(out / "summary.md", summary)
+        (out / "summary.md").write_text(summary_markdown(summary))
     return summary
 
 

@@ -1,32 +1,20 @@
-"""The summary and figures of `dataset_stats` (the paper's Fig. 2(c)): markdown and matplotlib (Agg) PNGs.
-
-Figures (each written only when it has data; the summary says which field is missing instead):
-`conditions.png` (frames per lighting condition), `sequences.png` (frames per sequence, i.e. per video),
-`exposure.png` and `gain.png` (a histogram per modality, RGB and NIR, in the layout's unit),
-`lidar_points.png` (LiDAR returns per frame).
+"""The summary and figures of `dataset_stats`: markdown and PNGs, each figure only when it has data: frames per
+condition and per sequence, exposure and gain histograms per modality, LiDAR returns per frame.
 """
 
 from __future__ import annotations
 
 import pathlib
 
-# Units as each writer stores them (acquisition/storage.py: captures; acquisition/render.py and data/sample.py:
-# renders); the release's files are shown as they hold them (the reference notes name no unit).
+from rgbnir_jax.evaluation.figures import pyplot
+
+# units as the capture writer and the renderer store them (the release's files name none)
 UNITS = {"exposure": "as stored: us in captures, relative in renders",
          "gain": "as stored: dB in captures, linear in renders"}
 
 
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def _bars(path: pathlib.Path, counts: dict, title: str, xlabel: str) -> pathlib.Path:
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(max(4.0, 0.5 * len(counts) + 2), 3))
     ax.bar(range(len(counts)), list(counts.values()), color="#4878a8")
     ax.set_xticks(range(len(counts)), list(counts), rotation=45 if len(counts) > 4 else 0, ha="right"
@@ -41,7 +29,7 @@ def _bars(path: pathlib.Path, counts: dict, title: str, xlabel: str) -> pathlib.
 
 
 def _histograms(path: pathlib.Path, per_modality: dict, title: str, xlabel: str) -> pathlib.Path:
-    plt = _pyplot()
+    plt = pyplot()
     shown = {m: s for m, s in per_modality.items() if s["frames"]}
     fig, axes = plt.subplots(1, len(shown), figsize=(3.5 * len(shown), 3), squeeze=False)
     for ax, (modality, s) in zip(axes[0], shown.items()):
@@ -108,9 +96,3 @@ def summary_markdown(summary: dict) -> str:
     if summary.get("figures"):
         lines += ["Figures: " + ", ".join(summary["figures"]), ""]
     return "\n".join(lines)
-
-
-def write_summary(path, summary: dict) -> pathlib.Path:
-    path = pathlib.Path(path)
-    path.write_text(summary_markdown(summary))
-    return path

@@ -1,24 +1,15 @@
 """`python -m rgbnir_jax.experiments.ordering [--out out/ordering] [--publish]`: the paper's result in miniature.
 
-The paper's claim (Table 1, real test set): learned RGB-NIR stereo beats RGB-only and classical stereo in the dark,
-feature fusion < learned image fusion < RAFT-Stereo on RGB.  This command trains (or resumes) the three demo models
-on the project's own renders (`configs/ordering_raft_stereo.py`, `ordering_image_fusion.py`,
-`ordering_feature_fusion.py`; data and architecture in `configs/ordering_recipe.py`), in order, since the image
-fusion runs through the trained RAFT-Stereo and the feature-fusion model starts from it, then evaluates them beside
-SGBM on the default evaluation sequence (`ProceduralSequence()`: 4 scenes x 4 lighting conditions, 240 x 320,
-the rig's geometry) and checks its two claims (`report.claims`).
-
-Files under `--out` (one writer at a time, `files.folder_lock`):
-- `ordering.json`: the three resolved training configs and the evaluation's settings; a rerun with other settings
-  is refused with one line saying what differs, unless `--fresh` (which removes what this command wrote) or
-  `--retrain MODEL ...` names the models whose configs changed (their runs, the runs trained from them and the
-  evaluation are removed and redone; the other runs are kept, and the same command resumes an interrupted one).
-- `<model>/`: the training run (`train.py`'s workdir: checkpoints, metrics.jsonl; it resumes exactly);
-  `weights/<model>.npz`: its weights (float16), rewritten from the final checkpoint.
-- `eval/`: the evaluation's records (resume too) and `results.md`; `table.md`, `table.json`: the table and the
-  claims; `ordering.png`: the training curves and the EPE per condition.
-`--publish` copies the three weights to `checkpoints/demo/` (the committed demo weights) afterwards, with
-`check.json` (`report.demo_check`: the README's numbers for them, which a test recomputes).
+Trains (or resumes) the three demo models on the project's own renders (`configs/ordering_*.py`), in order (the
+image fusion runs through the trained RAFT-Stereo, the feature fusion starts from it), evaluates them beside SGBM
+on the default `ProceduralSequence()` and checks the paper's two claims (`report.claims`).  Files under `--out`
+(one writer at a time):
+- `ordering.json`: the resolved training configs and the evaluation's settings; a rerun with other settings is
+  refused naming what differs, unless `--fresh` (removes what this command wrote) or `--retrain MODEL ...`
+  names the models whose configs changed (their runs, those trained from them and the evaluation are redone).
+- `<model>/`: the training run (`train.py`'s workdir); `weights/<model>.npz`: its weights (float16).
+- `eval/`: the evaluation (it resumes too); `table.md`, `table.json`, `ordering.png`: the results and claims.
+`--publish` copies the weights to `checkpoints/demo/` with `check.json` (`report.demo_check`).
 """
 
 from __future__ import annotations
@@ -37,6 +28,7 @@ from rgbnir_jax.evaluation.runner import evaluate
 from rgbnir_jax.evaluation.sequence import DEFAULT_SIZE, ProceduralSequence
 from rgbnir_jax.experiments.recorded import config_settings, differences
 from rgbnir_jax.experiments.ordering.report import claims, demo_check, write_figure, write_table
+from rgbnir_jax.files.atomic import write_atomically
 from rgbnir_jax.files.folder_lock import hold_folder
 from rgbnir_jax.inference import DEMO_WEIGHTS
 from rgbnir_jax.training.config_file import load_config
@@ -131,7 +123,7 @@ def prepare_out(out: pathlib.Path, state: dict, fresh: bool, retrain=()) -> list
             (out / "weights" / f"{model}.npz").unlink(missing_ok=True)
         if removed:
             shutil.rmtree(out / "eval", ignore_errors=True)  # scored with the old weights
-    path.write_text(json.dumps(state, indent=1))
+    write_atomically(path, json.dumps(state, indent=1))
     return removed
 
 

@@ -1,15 +1,12 @@
 """The ordering experiment's claims, table and figure (`experiment.py` runs the models).
 
-`claims(results)` checks the experiment's two claims on `evaluation.report.aggregate`'s table, in disparity
-EPE (px, lower is better):
-1. each learned method beats SGBM on the same input, in every lighting condition: RAFT-Stereo on RGB against
-   SGBM on RGB; RAFT-Stereo on the learned image fusion against SGBM on that fusion; the feature-fusion model
-   (RGB and NIR in) against the best SGBM on an input made from both sensors (NIR, channel sum, learned fusion);
+`claims(results)` checks, in disparity EPE on `evaluation.report.aggregate`'s table:
+1. each learned method beats SGBM on the same input in every lighting condition (RAFT-Stereo on RGB against
+   SGBM on RGB, on the learned fusion against SGBM on it, the feature fusion against the best SGBM on an input
+   made from both sensors: NIR, channel sum, learned fusion);
 2. in the dark (night, dark indoor): feature fusion < learned image fusion < RAFT-Stereo on RGB, the paper's
-   ordering (Table 1, real test set, depth RMSE 6.747 < 7.567 < 8.943 m).
-
-`demo_check` is what `--publish` stores beside the demo weights (`checkpoints/demo/check.json`): the numbers the
-README shows for them and one frame's, which `tests/test_demo_weights.py` recomputes from the weights.
+   ordering (Table 1, depth RMSE 6.747 < 7.567 < 8.943 m).
+`demo_check` is what `--publish` stores beside the demo weights, which `tests/test_demo_weights.py` recomputes.
 """
 
 from __future__ import annotations
@@ -20,6 +17,7 @@ import pathlib
 import numpy as np
 
 from rgbnir_jax.contract import CONDITIONS
+from rgbnir_jax.evaluation.figures import pyplot
 
 __all__ = ["claims", "write_table", "write_figure", "demo_check", "LEARNED", "DARK"]
 
@@ -96,10 +94,7 @@ def _curve(path: pathlib.Path) -> tuple[list[int], list[float]]:
 
 def write_figure(out: pathlib.Path, results: dict, metrics_files: dict) -> pathlib.Path:
     """`ordering.png`: the three trainings' EPE over their steps, and the EPE per condition of every method."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, (left, right) = plt.subplots(1, 2, figsize=(12, 4.2))
     for model, path in metrics_files.items():
         steps, epe = _curve(pathlib.Path(path))

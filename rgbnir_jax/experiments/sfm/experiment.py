@@ -2,22 +2,13 @@
 and fused images under each lighting condition (Kim and Baek 2025, Fig. 7 and the supplement: COLMAP on fused
 images at night).
 
-For each condition, COLMAP (`pycolmap`, the `sfm` extra: SIFT, exhaustive matching, incremental mapping, on
-the CPU; `colmap.py`) reconstructs the left views of one sequence from each input (`inputs.INPUTS`:
-rgb, nir, every classical fusion, the learned HSVNet), with the same settings and the sequence's known
-intrinsics.  Each reconstruction gives a table row (`metrics.ROW_KEYS`): registered images, 3-D points,
-mean track length, mean reprojection error and, where the truth is known, the mean camera-position error
-after a similarity (Sim(3), Umeyama) alignment of the reconstructed centres to the true ones (only with at
-least 4 cameras and half the images registered, `metrics.py`; "n/a (k of n registered)" otherwise).
-
-Sequences: by default the rig rendered along a short arc through one procedural scene under each preset of
-`rgbnir_jax.contract.CONDITIONS` (`acquisition.synthetic.camera_path`: a pose per view, one static scene, one
-lighting draw per path); with `--data DIR` the left views of a released-layout folder or a capture, one
-sequence per condition found there (no true path, so no position error).
-
-Outputs under `--out` (default `out/sfm`; `report.py`): `<condition>/table.json` and `table.md`,
-`results.md`, `sparse_clouds.png`, and the COLMAP workspaces `colmap/<condition>/<input>/` (images, database,
-`sparse/0` readable by COLMAP's GUI).
+Per condition, COLMAP (`colmap.py`) reconstructs the left views of one sequence from each input
+(`inputs.INPUTS`) with the same settings and the sequence's known intrinsics; each reconstruction is a table
+row (`metrics.summarize`).  The sequences: the rig rendered along a short arc through one procedural scene per
+preset of `contract.CONDITIONS`, or with `--data DIR` the left views of a released-layout folder or capture, one
+per condition found there (no true path, so no position error).  Outputs under `--out` (`report.py`):
+`<condition>/table.json` and `table.md`, `results.md`, `sparse_clouds.png`, and the COLMAP workspaces
+`colmap/<condition>/<input>/`.
 """
 
 from __future__ import annotations

@@ -1,16 +1,11 @@
 """The image sequences the structure-from-motion experiment reconstructs, and the inputs made from them.
 
-A sequence is a dict: `condition`, `source` (text), `setup` (text), `names` (file names, one per view),
-`rgb` (N, H, W, 3) uint8 and `nir` (N, H, W, 1) uint8 left views, `K` (3, 3) intrinsics (px) and
-`true_centres` (name -> (3,) true left-camera centre, metres) or None.
-
-- `rendered_sequence`: the rig moved along `acquisition.synthetic.camera_path.orbit_path` through one
-  procedural scene under a lighting preset (`render_path`): the truth is the path itself.
-- `dataset_sequences`: the left views of a released-layout folder or a capture (`rgbnir_jax.data.open_dataset`),
-  one sequence per lighting condition found there, in frame order; no true path (a capture has none).
-
-`INPUTS` are what SfM runs on: the RGB and NIR views, each classical fusion
-(`rgbnir_jax.fusion.classical.CLASSICAL_FUSIONS`) and `learned` (HSVNet, `rgbnir_jax.load_image_fusion_model`).
+A sequence is a dict: `condition`, `source` and `setup` (text), `names` (a file name per view), `rgb`
+(N, H, W, 3) and `nir` (N, H, W, 1) uint8 left views, `K` (3, 3) intrinsics (px) and `true_centres` (name ->
+(3,) true left-camera centre, metres) or None: `rendered_sequence` (the rig along
+`acquisition.synthetic.camera_path.orbit_path` through one procedural scene) or `dataset_sequences` (the left
+views of a released-layout folder or capture, one sequence per condition).  `INPUTS`: RGB, NIR, each classical
+fusion and `learned` (HSVNet).
 """
 
 from __future__ import annotations
@@ -67,7 +62,7 @@ def dataset_sequences(root, *, max_frames: int | None = None, stride: int = 1) -
     sequences = []
     for condition, items in groups.items():
         K = np.asarray(items[0]["calibration"]["K_left"], np.float64)
-        names = [f"{i:03d}.png" for i in range(len(items))]
+        names = _names(len(items))
         first, last = items[0]["frame_id"], items[-1]["frame_id"]
         sequences.append({
             "condition": condition, "source": str(root), "names": names,

@@ -1,21 +1,15 @@
 """What the structure-from-motion experiment measures on a sparse reconstruction, on plain numpy arrays.
 
-`SparseModel` holds what the metrics read from a reconstruction (`from_pycolmap` fills it from a
-`pycolmap.Reconstruction`; the tests build one by hand).  `umeyama` is the least-squares similarity
-(Umeyama 1991, "Least-squares estimation of transformation parameters between two point patterns", IEEE
-TPAMI 13(4)): the scale s, rotation R and translation t minimising `sum_i |dst_i - (s R src_i + t)|^2`.
-`position_errors` aligns the reconstructed camera centres to the true ones that way (SfM recovers the path
-only up to a similarity) and returns each camera's remaining distance, in the true path's unit.
-`summarize` makes one table row.
+`SparseModel` holds what the metrics read (`from_pycolmap` fills it).  `umeyama` is the least-squares similarity
+(Umeyama 1991, IEEE TPAMI 13(4)): s, R, t minimising `sum_i |dst_i - (s R src_i + t)|^2`; `position_errors`
+aligns the reconstructed camera centres to the true ones with it (SfM recovers the path only up to a
+similarity) and returns each camera's remaining distance, in the true path's unit.  `summarize` makes a row.
 
-The position error is reported only when the fit is over-determined with margin: at least
-`MIN_ALIGNED_CAMERAS` (4) registered cameras with a true centre, and at least `MIN_REGISTERED_FRACTION` (half)
-of the images registered.  A similarity has 7 unknowns and k centres give 3k coordinates, so (for independent
-errors of one size) the residual keeps about (3k - 7) / 3k of the centres' squared error: 2 / 9 at 3 cameras
-(the fit all but absorbs the error, so a 3-of-5 reconstruction scores below a complete one), 5 / 12 at 4,
-17 / 24 at 8.  Below half the images the error describes less than half the path.  Otherwise the row keeps
-how many cameras there were and the tables print "n/a (k of n registered)"; every error is printed with its
-"(k of n)", so a partial reconstruction's number is never read as a complete one's.
+The position error is reported only with at least `MIN_ALIGNED_CAMERAS` (4) registered cameras with a true
+centre and at least half the images registered: a similarity has 7 unknowns and k centres give 3k coordinates,
+so the residual keeps about (3k - 7) / 3k of the centres' squared error (2 / 9 at 3 cameras: the fit all but
+absorbs it), and below half the images the error describes less than half the path.  Otherwise the tables print
+"n/a (k of n registered)", and every error carries its "(k of n)".
 """
 
 from __future__ import annotations
@@ -30,10 +24,9 @@ __all__ = ["SparseModel", "from_pycolmap", "umeyama", "apply_similarity", "posit
 MIN_ALIGNED_CAMERAS = 4  # cameras with a true centre the Sim(3) fit needs before its residual means anything
 MIN_REGISTERED_FRACTION = 0.5  # share of the images registered before the error stands for the path
 
-# One row of the per-condition table: the input (rgb, nir, a fusion), how many of its images were registered
-# (and their share), the 3-D points, the mean track length (images per point), the mean reprojection error
-# (px), the registered cameras with a true centre (None without a true path) and the mean camera-position
-# error after the similarity alignment over them (scene unit, m; None without a true path or with too few).
+# A table row: the input, its images, how many were registered (and their share), 3-D points, mean track length
+# (images per point), mean reprojection error (px), registered cameras with a true centre and the mean
+# camera-position error after the alignment over them (m; None without a true path or with too few)
 ROW_KEYS = ("input", "images", "registered", "registered_fraction", "points", "mean_track_length",
             "mean_reprojection_error_px", "aligned_cameras", "position_error_m")
 
@@ -76,7 +69,7 @@ def from_pycolmap(reconstruction) -> SparseModel:
         errors=np.asarray([p.error for p in pts], np.float64))
 
 
-def umeyama(src: np.ndarray, dst: np.ndarray, *, with_scale: bool = True) -> tuple[float, np.ndarray, np.ndarray]:
+def umeyama(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
     """Similarity `(s, R, t)` with `dst ~ s R src + t`, least squares; src, dst (N, 3), N >= 3 points not all
     on one line.  R is a proper rotation (det +1)."""
     src, dst = np.asarray(src, np.float64), np.asarray(dst, np.float64)
@@ -93,7 +86,7 @@ def umeyama(src: np.ndarray, dst: np.ndarray, *, with_scale: bool = True) -> tup
         sign[2, 2] = -1.0
     rotation = u @ sign @ vt
     var_s = np.mean(np.sum(xs * xs, axis=1))
-    scale = float(np.trace(np.diag(sigma) @ sign) / var_s) if with_scale and var_s > 0 else 1.0
+    scale = float(np.trace(np.diag(sigma) @ sign) / var_s) if var_s > 0 else 1.0
     return scale, rotation, mu_d - scale * rotation @ mu_s
 
 

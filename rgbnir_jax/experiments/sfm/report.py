@@ -1,15 +1,12 @@
-"""The structure-from-motion experiment's outputs: a table per condition (markdown and JSON) and the picture of
-the sparse clouds side by side.
+"""The structure-from-motion experiment's outputs: a table per condition and the picture of the sparse clouds.
 
     OUT/<condition>/table.json   {"condition", "source", "setup", "columns": ROW_KEYS, "rows": [row, ...]}
     OUT/<condition>/table.md     the same rows as a markdown table under a one-line caption
     OUT/results.md               every condition's table, one after the other
     OUT/sparse_clouds.png        rows = conditions, columns = inputs: each sparse cloud seen from above (x, z)
 
-A row's keys are `metrics.ROW_KEYS`; a value that does not exist (no points, no true path) is null in
-JSON and "-" in markdown.  The markdown's position error carries the registered share beside it, "0.0160
-(5 of 5)", and reads "n/a (3 of 5 registered)" where a true path exists but too few cameras were registered
-for the error to mean anything (`metrics.position_error_measurable`).
+A missing value (no points, no true path) is null in JSON and "-" in markdown; the position error reads
+"0.0160 (5 of 5)", or "n/a (3 of 5 registered)" when too few cameras were registered.
 """
 
 from __future__ import annotations
@@ -19,6 +16,7 @@ import pathlib
 
 import numpy as np
 
+from rgbnir_jax.evaluation.figures import pyplot
 from rgbnir_jax.experiments.sfm.metrics import ROW_KEYS, SparseModel, apply_similarity, umeyama
 
 __all__ = ["MARKDOWN_HEADER", "position_cell", "markdown_table", "write_table", "write_results", "plot_clouds"]
@@ -86,7 +84,7 @@ def _top_view(model: SparseModel, truth: np.ndarray | None):
     return points, centres
 
 
-def plot_clouds(path, clouds: dict, truths: dict | None = None) -> pathlib.Path:
+def plot_clouds(path, clouds: dict, truths: dict) -> pathlib.Path:
     """Draw the sparse clouds side by side and save a PNG.
 
     clouds: condition -> {input: SparseModel}; truths: condition -> {input: (R, 3) true centres of that
@@ -94,11 +92,7 @@ def plot_clouds(path, clouds: dict, truths: dict | None = None) -> pathlib.Path:
     true frame after the Sim(3) alignment when the path is known, else in the model's own), with the
     reconstructed camera centres in red and the true path in black.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     conditions = list(clouds)
     inputs = list(dict.fromkeys(name for row in clouds.values() for name in row))
     fig, axes = plt.subplots(len(conditions), len(inputs), figsize=(2.1 * len(inputs), 2.3 * len(conditions)),
@@ -115,7 +109,7 @@ def plot_clouds(path, clouds: dict, truths: dict | None = None) -> pathlib.Path:
             if model is None or not len(model.image_names):
                 ax.text(0.5, 0.5, "no model", ha="center", va="center", fontsize=7, transform=ax.transAxes)
                 continue
-            truth = (truths or {}).get(condition, {}).get(name)
+            truth = truths[condition].get(name)
             points, centres = _top_view(model, truth)
             if len(points):
                 low, high = np.percentile(points, 2, axis=0), np.percentile(points, 98, axis=0)
