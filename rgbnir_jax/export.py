@@ -1,27 +1,15 @@
-"""Deployment: a stereo model's disparity program as a serialized `jax.export` artifact or an ONNX graph.
+"""Deployment: a stereo model's disparity program as a serialized `jax.export` artifact (`export_stablehlo`,
+`load_exported`: jax only) or an ONNX graph (`to_onnx`, `load_onnx`: the `[export]` extra).
 
-Both fix the input shape, the iteration count and the weights (baked in as constants), so the file alone
-computes the disparity, without this package's model code:
+Both fix the input shape, the iteration count and the weights (constants), so the file alone computes the
+disparity.  Inputs are float32 (N, H, W, 3) images in 0..255 named like the model's arguments (`left`, `right`;
+for the feature-fusion model `rgb_left`, `rgb_right` and (N, H, W, 1) `nir_left`, `nir_right`), plus an
+(N, H, W) `init` disparity with `warm_start=True`; the output `disparity` is (N, H, W) float32 pixels.  The
+padding to multiples of 32 and the crop back are in the graph, so any H and W export.
 
-    rgbnir_jax.export.export_stablehlo(model, "rt.jaxexport", height=480, width=640, iters=7)
-    fn = rgbnir_jax.export.load_exported("rt.jaxexport")          # needs only jax
-    disparity = fn(left, right)                                  # (N, H, W) float32 pixels
-
-    rgbnir_jax.export.to_onnx(model, "rt.onnx", height=480, width=640, iters=7)   # extra [export]
-    session = onnxruntime.InferenceSession("rt.onnx")
-    disparity, = session.run(None, {"left": left, "right": right})
-
-Inputs are float32 (N, H, W, 3) images in 0..255 named like the model's arguments (`left`, `right`; for the
-feature-fusion model `rgb_left`, `rgb_right` and (N, H, W, 1) `nir_left`, `nir_right`), plus an (N, H, W)
-`init` disparity with `warm_start=True`; the output `disparity` is (N, H, W) float32, positive pixels.  The
-padding to multiples of 32 and the crop back are part of the graph, so any H and W export.
-
-The ONNX conversion goes through `jax2onnx` (extra `[export]`: jax2onnx, onnx, onnxruntime).  It converts
-the traced program's jaxpr, i.e. JAX primitives only: jax2onnx's flax plugins replace `flax.linen.avg_pool`
-while tracing with a keyword-only version that takes string padding, which the GRU pyramid's
-`avg_pool(x, (3, 3), strides=(2, 2), padding=((1, 1), (1, 1)))` does not fit; the primitives (convolutions,
-the scan, the correlation lookup's gathers, the reduce-window of that pooling) all convert.  bfloat16
-models export through `jax.export` only (see `to_onnx`).
+`to_onnx` converts the traced jaxpr's primitives, not flax modules: jax2onnx's flax plugin replaces
+`flax.linen.avg_pool` with one taking only string padding, which the GRU pyramid's explicit
+`((1, 1), (1, 1))` does not fit.
 """
 
 from __future__ import annotations
@@ -65,18 +53,10 @@ def _positional(model, iters: int, warm_start: bool) -> Callable:
 
 def export_stablehlo(model, path, *, height: int, width: int, iters: int, batch: int = 1,
                      warm_start: bool = False, platforms: tuple[str, ...] | None = None):
-    """Write the model's jitted disparity program as a serialized `jax.export.Exported` (StableHLO).
-
-    Args:
-      model: a `StereoModel` or `FeatureFusionModel` (its variables, compute dtype and fusion statistics).
-      path: the file to write (the bytes of `Exported.serialize()`; `jax.export.deserialize` reads them).
-      height, width: the input size in pixels (fixed in the artifact; padding to 32 is inside).
-      iters: refinement iterations (fixed).  batch: N (fixed).
-      warm_start: add an (N, H, W) `init` disparity input (see `StereoModel.disparity`).
-      platforms: lowering platforms, e.g. ("cpu", "cuda"); default the current backend.
-    Returns:
-      The `jax.export.Exported`.
-    """
+    """Write the disparity program of a `StereoModel` or `FeatureFusionModel` to `path` as the bytes of
+    `jax.export.Exported.serialize()` (StableHLO) and return the `Exported`.  `height`, `width` (pixels),
+    `iters` and `batch` are fixed in it; `warm_start` adds the (N, H, W) `init` input; `platforms`: lowering
+    platforms, e.g. ("cpu", "cuda"), default the current backend."""
     specs = input_specs(model, height=height, width=width, batch=batch, warm_start=warm_start)
     fn = _positional(model, check_positive_int(iters, "iters"), warm_start)
     exported = jax.export.export(jax.jit(fn), platforms=platforms)(*specs.values())

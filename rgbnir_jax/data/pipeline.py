@@ -8,7 +8,7 @@ batches, deterministic for a seed, checkpointable iterators and optional worker 
 `rgb_left`, `rgb_right` (B, h, w, 3) uint8, `nir_left`, `nir_right` (B, h, w, 1) uint8, with
 `clean_target=True` the clean RGB `rgb_left_clean`, `rgb_right_clean` (B, h, w, 3) uint8 a synthetic frame was
 rendered from (required: an item without it is an error), `disparity` (B, h, w) float32 (NaN unknown),
-`valid` (B, h, w) bool, `fx`, `baseline_m` (B,), the supervision `lidar` (B,) bool (sparse LiDAR ground
+`valid` (B, h, w) bool, `fx` (B,) px, `baseline_m` (B,) metres, the supervision `lidar` (B,) bool (sparse LiDAR ground
 truth), `real` (B,) bool (a captured frame: the item's `source` is "real") and `dense_gt` (B,) str ("exact",
 "pseudo" or "none"), and `condition`, `frame_id`, `subset` (B,) str (`subset`: a SceneFlow frame's subset,
 else "").

@@ -7,11 +7,9 @@ when configured), and moves the match by the flow head's output; the match coord
 every update, as both references do.  `stereo_forward` runs the encoder once and then `iters` iterations of
 the whole schedule in one `jax.lax.scan`, so an inference is one jitted program.
 
-Warm start (the references' `flow_init`): RAFT-Stereo's `forward(..., flow_init)` sets `coords1 = coords0 +
-flow_init` before the first update, with `flow_init` at feature resolution in feature pixels; RAFT's Sintel
-warm start (`evaluate.py`, `create_sintel_submission(warm_start=True)`) feeds back the previous frame's
-low-resolution flow `coords1 - coords0`.  `flow_init_from_disparity` makes that low-resolution flow from a
-full-resolution disparity: the mean of each 2**n_downsample block divided by 2**n_downsample, negated.
+Warm start: RAFT-Stereo's `forward(..., flow_init)` sets `coords1 = coords0 + flow_init` (feature resolution
+and pixels) before the first update, as RAFT's Sintel warm start feeds back the previous frame's
+`coords1 - coords0`; `flow_init_from_disparity` makes it from a full-resolution disparity.
 
 A model plugs in through `encode(*images) -> Encoding` and three submodules under the reference's names:
 `update_block` (a `BasicMultiUpdateBlock`), and its `config` (a `RAFTStereoConfig`) and `kernels` (whose

@@ -17,8 +17,6 @@ Sets (`kernel_set(name, dtype)`):
          matrices fast (AMX or Zen 5, `ops.machine.bf16_products_pay`).
   "auto" "cpu" when the computation runs on the CPU backend, else "xla".
 
-`kernel_set` is the one place "auto" (of the set and of the precision) becomes a concrete value: the loaders
-and the trainer's setup call it once, and the networks below them take the `Kernels` it returns.
 Every set computes the same values and gradients up to floating-point rounding.
 """
 
@@ -39,8 +37,7 @@ DTYPES = ("float32", "bfloat16")  # a `Kernels`' precisions; "auto" is resolved 
 
 
 def dtype_name(dtype: Any) -> str:
-    """'float32' or 'bfloat16' for a name or a numpy / jnp dtype; ValueError for anything else ("auto" too:
-    it is resolved where the model is set up, `kernel_set`)."""
+    """'float32' or 'bfloat16' for a name or a numpy / jnp dtype; ValueError for anything else, "auto" too."""
     try:
         name = dtype if isinstance(dtype, str) else np.dtype(dtype).name
     except TypeError:
@@ -116,15 +113,13 @@ def _rebuild(name: str, bf16_products: bool, dtype: str = "float32") -> Kernels:
 
 def kernel_set(name: "str | Kernels" = "auto", dtype: Any = "float32", *,
                bf16_products: bool | None = None) -> Kernels:
-    """The `Kernels` called `name` ("auto", "xla" or "cpu") computing in `dtype` ("auto", "float32",
-    "bfloat16" or a jnp dtype); a `Kernels` given as `name` comes back in `dtype`.
+    """The `Kernels` called `name` ("auto", "xla" or "cpu"; a `Kernels` comes back in `dtype`) computing in
+    `dtype` ("auto", "float32", "bfloat16" or a jnp dtype); equal arguments give the same object.
 
-    The resolver, called where a model or run is set up: kernels "auto" is "cpu" on the CPU backend
-    (`ops.machine.backend()`), else "xla"; dtype "auto" is bfloat16 where it is faster
-    (`ops.machine.compute_dtype`).  `bf16_products` (the "cpu" set's bfloat16 matrix-product convolutions)
-    defaults to whether they pay on this CPU (`ops.machine.bf16_products_pay`); the xla set has none.
-    Equal arguments give the same object.
-    """
+    The one place "auto" becomes concrete, called once where a model or run is set up: kernels "auto" is
+    "cpu" on the CPU backend, else "xla"; dtype "auto" is bfloat16 where it is faster
+    (`ops.machine.compute_dtype`).  `bf16_products` (the "cpu" set's matrix-product convolutions) defaults
+    to `ops.machine.bf16_products_pay` on this CPU."""
     dtype = compute_dtype(dtype) if isinstance(dtype, str) and dtype == "auto" else dtype_name(dtype)
     if isinstance(name, Kernels):
         return name.with_dtype(dtype)

@@ -4,13 +4,10 @@
 `compute_dtype` and `kernels` become the concrete values, in `cfg` itself, so the printed line, the run's
 `config.json` and its `run.json` (`machine_record`) hold what ran) and hands each task the resolved `Kernels`.
 
-`loss_fn(params, model_state, batch, key) -> (loss, metrics)` is pure.  `batch` holds device arrays:
-`rgb_left`, `rgb_right` (B, H, W, 3) and `nir_left`, `nir_right` (B, H, W, 1) uint8 0..255 (and for the
-image fusion the clean `rgb_left_clean`, `rgb_right_clean` they were rendered from), `disparity`
-(B, H, W) float32 px (NaN unknown), `valid` (B, H, W) bool, `fx` (B,) px, `baseline_m` (B,) metres, `lidar`
-(B,) bool (the sample's ground truth is sparse LiDAR: LiDAR loss instead of the dense sequence loss) and
-`real` (B,) bool (a captured frame, LiDAR- or pseudo-supervised, not a synthetic one).
-Batch norms run on their running statistics (frozen BN, the recipe), so `model_state` is read, never written.
+`loss_fn(params, model_state, batch, key) -> (loss, metrics)` is pure.  `batch` holds the pipeline's arrays
+(`rgbnir_jax.data.pipeline`, the keys `training.data.BATCH_KEYS`): a row with `lidar` set takes the LiDAR loss
+instead of the dense sequence loss, `real` marks a captured frame.  Batch norms run on their running
+statistics (frozen BN, the recipe), so `model_state` is read, never written.
 """
 
 from __future__ import annotations
