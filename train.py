@@ -59,11 +59,9 @@ def main(argv=None) -> int:
         return 0
 
     def body() -> int:
-        for i, arg in enumerate(argv):  # absl's own message for a missing file is a paragraph
-            path = arg.split("=", 1)[1] if arg.startswith("--config=") else (
-                argv[i + 1] if arg == "--config" and i + 1 < len(argv) else None)
-            if path is not None and not pathlib.Path(path.split(":", 1)[0]).is_file():
-                raise ValueError(f"--config: {path} is not a file (configs/NAME.py)")
+        path = _config_arg(argv)  # absl's own message for a missing file is a paragraph
+        if path is not None and not pathlib.Path(path.split(":", 1)[0]).is_file():
+            raise ValueError(f"--config: {path} is not a file (configs/NAME.py)")
         try:
             rest = fv(argv)
         except flags.Error as error:
@@ -165,19 +163,26 @@ def _config_paths(node, prefix: str = "") -> list[str]:
     return paths
 
 
+def _config_arg(argv: list[str]) -> str | None:
+    """The first `--config FILE[:OPTION]` (or `--config=...`) of `argv`."""
+    for i, arg in enumerate(argv):
+        if arg.startswith("--config="):
+            return arg.split("=", 1)[1]
+        if arg == "--config" and i + 1 < len(argv):
+            return argv[i + 1]
+    return None
+
+
 def _load_config(argv: list[str]):
     """The config file's `get_config()` before overrides, or None when it cannot be had."""
-    for i, arg in enumerate(argv):
-        spec = arg.split("=", 1)[1] if arg.startswith("--config=") else (
-            argv[i + 1] if arg == "--config" and i + 1 < len(argv) else None)
-        if spec is None:
-            continue
-        path, _, option = spec.partition(":")
-        try:
-            return load_config(path, option)
-        except Exception:  # noqa: BLE001 -- only for a suggestion; absl reports the real problem
-            return None
-    return None
+    spec = _config_arg(argv)
+    if spec is None:
+        return None
+    path, _, option = spec.partition(":")
+    try:
+        return load_config(path, option)
+    except Exception:  # noqa: BLE001 -- only for a suggestion; absl reports the real problem
+        return None
 
 
 def _unknown_key(argv: list[str]) -> str | None:

@@ -75,13 +75,18 @@ class RAFTStereoConfig:
     @classmethod
     def from_reference_args(cls, mapping: Mapping[str, Any] | Any) -> "RAFTStereoConfig":
         """Build from the reference's arguments (a dict or an `argparse.Namespace`); other keys are ignored."""
-        if not isinstance(mapping, Mapping):
-            mapping = vars(mapping)
-        names = {field.name for field in dataclasses.fields(cls)}
-        return cls(**{key: value for key, value in mapping.items() if key in names})
+        return cls(**_known_args(cls, mapping))
 
     def replace(self, **changes) -> "RAFTStereoConfig":
         return dataclasses.replace(self, **changes)
+
+
+def _known_args(cls, mapping) -> dict:
+    """The entries of `mapping` (a dict or an `argparse.Namespace`) that name fields of `cls`."""
+    mapping = mapping if isinstance(mapping, Mapping) else vars(mapping)
+    names = {field.name for field in dataclasses.fields(cls)}
+    return {key: value for key, value in mapping.items() if key in names}
+
 
 VOLUMES = ("fusion", "nir", "rgb")
 
@@ -138,19 +143,13 @@ class FeatureFusionConfig(RAFTStereoConfig):
         `alter_option` (Fusion / Origin / Nir / Mixed) sets `schedule` (an explicit `schedule` wins);
         `fusion`, `shared_fusion` and the RAFT-Stereo arguments keep their names.
         """
-        if not isinstance(mapping, Mapping):
-            mapping = vars(mapping)
-        names = {field.name for field in dataclasses.fields(cls)}
-        kwargs = {key: value for key, value in mapping.items() if key in names}
-        option = mapping.get("alter_option")
+        kwargs = _known_args(cls, mapping)
+        option = (mapping if isinstance(mapping, Mapping) else vars(mapping)).get("alter_option")
         if option is not None and "schedule" not in kwargs:
             if option not in ALTER_OPTIONS:
                 raise ValueError(f"alter_option must be one of {tuple(ALTER_OPTIONS)}, got {option!r}")
             kwargs["schedule"] = ALTER_OPTIONS[option]
         return cls(**kwargs)
-
-    def replace(self, **changes) -> "FeatureFusionConfig":
-        return dataclasses.replace(self, **changes)
 
 
 ENCODER_NORMS = ("instance", "batch")
