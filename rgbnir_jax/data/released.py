@@ -76,7 +76,6 @@ def _is_frame_dir(path: pathlib.Path) -> bool:
     return not path.name.startswith(".") and path.is_dir() and ((path / "rgb").is_dir() or (path / "nir").is_dir())
 
 
-
 _CALIBRATION_SHAPES = {"mtx_left": (3, 3), "mtx_right": (3, 3), "R": (3, 3), "T": (3,)}
 
 
@@ -92,6 +91,7 @@ def _checked_calibration(h5_path, calib: dict) -> dict:
                             f"matrix, got shape {value.shape} ({value.dtype})")
         calib[key] = value.reshape(shape)
     return calib
+
 
 class ReleasedDataset:
     """Frames of one or more sequence folders (see module doc).
@@ -181,13 +181,11 @@ class ReleasedDataset:
                 self.policy.handle(e if isinstance(e, DataError) else DataError(f"{h5_path}: {e}"))
         folders = {p.name for p in seq.iterdir() if _is_frame_dir(p)}
         folders -= {name for name in folders - set(entries) if (seq / name / UNCOMMITTED_MARKER).exists()}
-        for fid in sorted(folders - set(entries) - excluded):
-            message = f"{seq / fid}: frame folder has no entry in the HDF5 files of {seq}"
-            if not ignore_missing:
-                raise DataError(message + " (pass ignore_missing=True to skip it)")
-            self.missing.append(str(seq / fid))
-        for fid in sorted(set(entries) - folders):
-            message = f"{entries[fid]}: frame {fid} has no folder {seq / fid}"
+        unmatched = [(fid, f"{seq / fid}: frame folder has no entry in the HDF5 files of {seq}")
+                     for fid in sorted(folders - set(entries) - excluded)]
+        unmatched += [(fid, f"{entries[fid]}: frame {fid} has no folder {seq / fid}")
+                      for fid in sorted(set(entries) - folders)]
+        for fid, message in unmatched:
             if not ignore_missing:
                 raise DataError(message + " (pass ignore_missing=True to skip it)")
             self.missing.append(str(seq / fid))
