@@ -44,6 +44,7 @@ from rgbnir_jax.predict.resume import RunRecord, run_settings
 
 METHODS = ("raft", "feature-fusion", "image-fusion", "sgbm")
 KINDS = {"raft": "raft_stereo", "feature-fusion": "feature_fusion", "image-fusion": "image_fusion"}
+NIR_METHODS = ("feature-fusion", "image-fusion")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -123,32 +124,25 @@ def make_predictor(args) -> Predictor:
     if args.method == "feature-fusion":
         weights = {"--model": _weights(args.model, "feature-fusion", "--model")}
         model = _load(load_feature_fusion_model, weights["--model"], "--model", args.method, compute_dtype=args.dtype)
-        _warn(demo_weights_warning(args.method, weights))
+        models = {"feature_fusion": model}
+        fn = lambda p: model.disparity(p.rgb_left, p.rgb_right, p.nir_left, p.nir_right, args.iters)[0]  # noqa: E731
+    else:
+        weights = {"--model": _weights(args.model, "raft", "--model")}
+        if args.method == "image-fusion":
+            weights["--fusion-model"] = _weights(args.fusion_model, "image-fusion", "--fusion-model")
+        stereo = _load(load_stereo_model, weights["--model"], "--model", args.method, compute_dtype=args.dtype)
+        models = {"raft": stereo}
+        fn = lambda p: stereo.disparity(p.rgb_left, p.rgb_right, args.iters)[0]  # noqa: E731
+        if args.method == "image-fusion":
+            models["image_fusion"] = fusion = _load(load_image_fusion_model, weights["--fusion-model"],
+                                                     "--fusion-model", args.method, compute_dtype=args.dtype,
+                                                     release_crop=False)
 
-        def feature_fusion(pair):
-            if pair.nir_left is None:
-                raise ValueError(f"{pair.stem}: the feature-fusion method needs NIR images (--nir-left/--nir-right)")
-            return model.disparity(pair.rgb_left, pair.rgb_right, pair.nir_left, pair.nir_right, args.iters)[0]
-        return Predictor(feature_fusion, run_settings(args.method, {"feature_fusion": model}, args.iters), weights)
-    weights = {"--model": _weights(args.model, "raft", "--model")}
-    if args.method == "image-fusion":
-        weights["--fusion-model"] = _weights(args.fusion_model, "image-fusion", "--fusion-model")
-    stereo = _load(load_stereo_model, weights["--model"], "--model", args.method, compute_dtype=args.dtype)
-    if args.method == "raft":
-        _warn(demo_weights_warning(args.method, weights))
-        return Predictor(lambda pair: stereo.disparity(pair.rgb_left, pair.rgb_right, args.iters)[0],
-                         run_settings(args.method, {"raft": stereo}, args.iters), weights)
-    fusion = _load(load_image_fusion_model, weights["--fusion-model"], "--fusion-model", args.method,
-                   compute_dtype=args.dtype, release_crop=False)
+            def fn(pair):
+                fused = fusion.fuse(np.stack([pair.rgb_left, pair.rgb_right]), np.stack([pair.nir_left, pair.nir_right]))
+                return stereo.disparity(fused[:1], fused[1:], args.iters)[0]
     _warn(demo_weights_warning(args.method, weights))
-
-    def image_fusion(pair):
-        if pair.nir_left is None:
-            raise ValueError(f"{pair.stem}: the image-fusion method needs NIR images (--nir-left/--nir-right)")
-        fused = fusion.fuse(np.stack([pair.rgb_left, pair.rgb_right]), np.stack([pair.nir_left, pair.nir_right]))
-        return stereo.disparity(fused[:1], fused[1:], args.iters)[0]
-    return Predictor(image_fusion, run_settings(args.method, {"raft": stereo, "image_fusion": fusion}, args.iters),
-                     weights)
+    return Predictor(fn, run_settings(args.method, models, args.iters), weights)
 
 
 def _n(count: int, word: str) -> str:
@@ -196,7 +190,7 @@ def run(args) -> int:
 def _predict(args, first, entries, total) -> int:
     if first is None:
         raise ValueError("the inputs hold no stereo pair")
-    if args.method in ("feature-fusion", "image-fusion") and first.pair().nir_left is None:
+    if args.method in NIR_METHODS and first.pair().nir_left is None:
         raise ValueError(f"the {args.method} method needs NIR images: give --nir-left and --nir-right, or a "
                          "--sequence with NIR")
     predictor, out = make_predictor(args), pathlib.Path(args.out)
@@ -217,6 +211,8 @@ def _predict(args, first, entries, total) -> int:
                     reused += 1
                     continue
                 pair = entry.pair()
+                if args.method in NIR_METHODS and pair.nir_left is None:
+                    raise ValueError(f"{pair.stem}: the {args.method} method needs NIR images (--nir-left/--nir-right)")
                 record.claim(index, entry.stem)
                 views = [(pair.rgb_left, pair.rgb_right)] + ([(pair.nir_left, pair.nir_right)] if
                                                              pair.nir_left is not None else [])

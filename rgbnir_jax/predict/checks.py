@@ -1,16 +1,13 @@
 """The warnings `rgbnir-stereo` prints before trusting a result: the demo weights, and views that look swapped.
 
 `demo_weights_warning` is the one line said when `--model` / `--fusion-model` fall back on the committed demo
-weights (small models trained here on synthetic renders, not the paper's), worded like `eval.py`'s size
-caveat (`rgbnir_jax.evaluation.checkpoints.size_caveat`, which `rgbnir-stereo` prints for other weights).
+weights, worded like `eval.py`'s size caveat (`evaluation.checkpoints.size_caveat`).
 
-`swap_evidence` is a cheap left-right sanity check.  In a rectified pair the left view's content sits at
-non-negative disparities, x_right = x_left - d with d >= 0, so swapped views put it at negative ones.  OpenCV's
-SGBM searches both signs, d in [-D, D), on grey images downsampled to at most `MAX_WIDTH` columns, once in the
-given order and once with the views exchanged; the pixels it matches confidently at d < -1 in the first run
-and d > 1 in the second say "swapped", the opposite ones "as given".  Running both orders cancels the
-matcher's own bias on images it cannot match (noise in the dark: its guesses lean one way in both runs), and
-near-zero disparities (far scenes) count for neither.  NIR views, when given, add their matches.
+`swap_evidence`: in a rectified pair the left view's content sits at disparities d >= 0 (x_right = x_left - d),
+so swapped views put it at negative ones.  OpenCV's SGBM searches d in [-D, D) on grey images downsampled to at
+most `MAX_WIDTH` columns, once in the given order and once with the views exchanged; confident matches at
+d < -1 in the first run and d > 1 in the second say "swapped", the opposite ones "as given".  Both orders cancel
+the matcher's own bias on images it cannot match; near-zero disparities count for neither; NIR views add theirs.
 """
 
 from __future__ import annotations

@@ -1,16 +1,12 @@
 """Where `rgbnir-stereo` reads its stereo pairs: image files or globs, a dataset folder, or video files.
 
-Every source yields `Entry`s, in order: a name for the outputs, a fingerprint of the inputs, and the `Pair`
-read on demand (so a rerun skips a complete pair without decoding its images): the RGB views (H, W, 3) uint8,
-the NIR views (H, W, 1) uint8 or None, and the calibration when the source has one.  Names are each input's
-path relative to the inputs' common folder (image files: the left file's, suffix dropped; dataset folders: the
-frame's path under the root, e.g. `<sequence>/<frame>`; videos: `<left stem>_<frame number>`), and two inputs
-that would get one name are an error before anything is read.
-
-A fingerprint (`stat:<16 hex>`) digests each input file's path, size in bytes and modification and
-status-change times in nanoseconds (a video's frames add their number), as `eval.py` fingerprints a dataset's
-frames (`rgbnir_jax.evaluation.frames.frame_fingerprints`, which the dataset folders use); where a dataset's
-files are unknown it is a digest of the pair's pixels and calibration (`sha256:<16 hex>`).
+Every source yields `Entry`s in order: the outputs' name, a fingerprint of the inputs, and the `Pair`, read on
+demand (a rerun skips a complete pair without decoding it).  Names are each input's path relative to the
+inputs' common folder (image files: the left file's, suffix dropped; dataset folders: `<sequence>/<frame>`;
+videos: `<left stem>_<frame number>`); two inputs with one name are an error before anything is read.  A
+fingerprint (`stat:<16 hex>`) digests each input file's path, size and modification and status-change times (a
+video's frames add their number), as `eval.py` fingerprints a dataset's frames (`evaluation.frames`); where a
+dataset's files are unknown it digests the pair's pixels and calibration (`sha256:<16 hex>`).
 """
 
 from __future__ import annotations

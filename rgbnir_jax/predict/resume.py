@@ -1,18 +1,12 @@
 """Why a rerun of `rgbnir-stereo` into the same `--out` resumes, and one with other settings is refused.
 
-Two files in `--out`, beside the outputs:
-- `rgbnir-stereo.json`: the settings that change the results (`run_settings`: the method, the iterations,
-  the compute dtype, and each model's weights digest, kernels and configuration, as `eval.py` records them
-  for its `run.json`), written before the first pair.  A run with other settings into a folder recorded with
-  these is refused in one line naming the differing flags (`eval.py`'s comparison).
-- `rgbnir-stereo.jsonl`: per pair a `started` record, before its files are written, and a `done` record after
-  them (its inputs' fingerprint, `inputs.Entry.inputs`, and each output's size in bytes), in `eval.py`'s
-  records format (`rgbnir_jax.evaluation.records`: synced line by line, a torn last line dropped).
-
-A pair is complete when its last record is `done`, made from inputs with the fingerprint they have now, and
-its outputs are all there at their recorded sizes (each is written whole or not at all, `outputs`); a rerun
-skips it.  A file with an output's name and no record (a user's, or an earlier rgbnir-stereo's) is never
-replaced: the run stops naming it.
+Two files in `--out`, beside the outputs: `rgbnir-stereo.json`, the settings that change the results
+(`run_settings`, as `eval.py` records them in its `run.json`), written before the first pair, against which a
+later run is checked (refused in one line naming the differing flags); and `rgbnir-stereo.jsonl`, per pair a
+`started` record before its files are written and a `done` record after them (its inputs' fingerprint and each
+output's size), in `eval.py`'s records format (`evaluation.records`).  A pair is complete when its last record is
+`done` from inputs with the fingerprint they have now and its outputs are all there at their recorded sizes; a
+rerun skips it.  A file with an output's name that no run recorded here wrote is never replaced.
 """
 
 from __future__ import annotations
