@@ -1,15 +1,11 @@
 """What every command line of the project shares: a user's mistake is one line on stderr and exit code 2
-(`--debug` shows the traceback), Ctrl-C says where the work stopped and exits 130, and SIGTERM (what
-`timeout`, Slurm and `docker stop` send) does the same as `terminated` with exit code 143.
+(`--debug` shows the traceback), Ctrl-C says where the work stopped and exits 130, and SIGTERM (what `timeout`,
+Slurm and `docker stop` send) does the same as `terminated`, exit code 143.
 
-SIGTERM raises `Terminated`, a `KeyboardInterrupt`, in the main thread, so every `except KeyboardInterrupt`
-and `finally` cleans up for it exactly as for Ctrl-C (locks released, checkpoints and partial files dealt
-with); a second SIGTERM while that cleanup runs is ignored.
-
-Besides the user errors proper (`USER_ERRORS`: bad arguments, unreadable files, a full disk, a folder another
-process writes into, a non-finite training loss), running out of memory (XLA's `RESOURCE_EXHAUSTED`, its CPU
-backend's `Out of memory allocating N bytes` under any status, or a host `MemoryError`) is one line too: how
-much could not be allocated (`rgbnir_jax.out_of_memory`), and what to lower (`memory_hint`).
+SIGTERM raises `Terminated`, a `KeyboardInterrupt`, in the main thread, so every `except KeyboardInterrupt` and
+`finally` cleans up for it as for Ctrl-C; a second SIGTERM during that cleanup is ignored.  Besides the user
+errors proper (`USER_ERRORS`), running out of memory (XLA's or the host's, `rgbnir_jax.out_of_memory`) is one
+line too: how much could not be allocated, and what to lower (`memory_hint`).
 """
 
 from __future__ import annotations

@@ -1,16 +1,11 @@
 """Compilation cache entries checked before XLA loads them: a damaged file is compiled again, never run.
 
-JAX's persistent compilation cache stores each compiled program as `<key>-cache`: the compressed bytes of an
-XLA executable, with no checksum (zstandard frames as JAX writes them carry none).  JAX loads what it reads: a
-file with a flipped byte can decompress and be deserialized into machine code that kills the process (SIGSEGV,
-SIGILL) on every run that reads it.  `install()` wraps the process's cache so that every entry written gets a
-sidecar `<key>-cache.sha256` (the entry's SHA-256, hex), and an entry is handed to XLA only when its bytes
-match it.  An entry that does not (damaged, truncated, replaced, written without a sidecar by another JAX
-program sharing the folder) is a cache miss: the program compiles and its entry is written again, then its
-sidecar (`atomic.write_atomically`).  A mismatch, as opposed to a missing sidecar, is said once per
-process.
-
-The file format is JAX's own, so another JAX program reading the same folder reads these entries as ever.
+JAX's persistent cache stores each program as `<key>-cache`, the compressed bytes of an XLA executable with no
+checksum: a flipped byte can deserialize into machine code that kills every process that reads it.  `install()`
+wraps the process's cache so that every entry written gets a sidecar `<key>-cache.sha256` (its SHA-256, hex,
+written by `atomic.write_atomically`) and an entry is handed to XLA only when its bytes match it; one that does
+not (damaged, truncated, written without a sidecar by another JAX program) is a cache miss, compiled and
+written again.  A mismatch is said once per process.  The entries stay in JAX's own format.
 """
 
 from __future__ import annotations

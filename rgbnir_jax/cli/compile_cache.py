@@ -1,23 +1,13 @@
 """Compile once: JAX's persistent compilation cache for the command lines.
 
-`train.py`, `eval.py` and `rgbnir-stereo` call `setup_command_line(enabled)` before anything compiles.  XLA's
-compiled programs are then kept on disk in `cache_dir()`:
-
-    $XDG_CACHE_HOME/rgbnir-jax/xla      (else ~/.cache/rgbnir-jax/xla)
-
-so a second run of a command with the same shapes, configuration, jax / jaxlib version, XLA flags and machine
-loads its programs instead of compiling them again (a resumed `train.py`, `eval.py` on the same data).  It
-still traces and lowers them: JAX's key is the lowered program itself (with the backend, the devices, this
-CPU's features, the compiler options and flags), so a folder shared by different machines or settings never
-hands one the other's program.  Each entry is checked against its checksum before XLA loads it
-(`checked_cache.py`): a damaged file compiles again instead of crashing the process.
-`RGBNIR_COMPILE_CACHE=0` in the environment or `--no-compile-cache` on the command line turns it off; a cache
-folder given to JAX itself (`JAX_COMPILATION_CACHE_DIR`, or `jax.config`) is used as it is, with JAX's own
-thresholds.  The folder is not bounded in size (JAX's size limit needs the `filelock` package): delete it to
-reclaim the space, nothing else lives there.  `python -m benchmarks` never calls this: it measures compilation.
-
-The `compiling ...` lines a command line prints meanwhile are `rgbnir_jax.compile_progress`'s
-(`announce_slow_compiles`, turned on here).
+`train.py`, `eval.py` and `rgbnir-stereo` call `setup_command_line(enabled)` before anything compiles; XLA's
+programs are then kept in `cache_dir()` (`$XDG_CACHE_HOME/rgbnir-jax/xla`, else `~/.cache/rgbnir-jax/xla`), so a
+second run with the same shapes, configuration, versions, flags and machine loads them instead of compiling.
+JAX's key is the lowered program with the backend, devices, CPU features and compiler options, so a folder
+shared by machines or settings never hands one another's program; each entry is checked against its checksum
+before XLA loads it (`checked_cache.py`).  `RGBNIR_COMPILE_CACHE=0` or `--no-compile-cache` turns it off; a
+folder given to JAX itself (`JAX_COMPILATION_CACHE_DIR`, `jax.config`) is used as it is.  The folder is not
+bounded in size: delete it to reclaim the space.  The benchmarks never call this: they measure compilation.
 """
 
 from __future__ import annotations
@@ -35,8 +25,7 @@ from rgbnir_jax.compile_progress import announce_slow_compiles
 __all__ = ["CACHE_ENV", "FLAG_HELP", "MIN_COMPILE_TIME_S", "cache_dir", "enable_compile_cache", "setup_command_line"]
 
 CACHE_ENV = "RGBNIR_COMPILE_CACHE"
-# Programs that compile faster than this are not written to the cache (a file read costs about half the
-# compilation of the small programs above it).
+# programs that compile faster than this are not written (reading one costs about half of compiling those above)
 MIN_COMPILE_TIME_S = 0.02
 FLAG_HELP = ("do not keep compiled programs in the persistent compilation cache ($XDG_CACHE_HOME/rgbnir-jax/xla, "
              "else ~/.cache/rgbnir-jax/xla); also RGBNIR_COMPILE_CACHE=0")
@@ -53,11 +42,8 @@ def _enabled_by_environment() -> bool:
 
 
 def enable_compile_cache(enabled: bool = True) -> pathlib.Path | None:
-    """Keep compiled programs in `cache_dir()` from now on; the folder used, or None when turned off (by
-    `enabled=False` or `RGBNIR_COMPILE_CACHE=0`) or unusable.  A folder JAX was already given is kept.
-
-    Call it before the process compiles anything: JAX decides once per process whether it uses the cache
-    (`compilation_cache.reset_cache()` below makes a later call take effect for what compiles after it)."""
+    """Keep compiled programs in `cache_dir()` from now on (what compiles after the call); the folder used, or
+    None when turned off (`enabled=False`, `RGBNIR_COMPILE_CACHE=0`) or unusable.  A folder JAX was given is kept."""
     if not (enabled and _enabled_by_environment()):
         return None
     given = jax.config.jax_compilation_cache_dir
