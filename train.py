@@ -26,8 +26,7 @@ from rgbnir_jax.inference import RandomWeightsWarning
 from rgbnir_jax.training.batch_picture import write_batch_picture
 from rgbnir_jax.training.config import validate
 from rgbnir_jax.training.config_file import load_config
-from rgbnir_jax.training.data import describe_pipeline
-from rgbnir_jax.training.describe import describe_loss
+from rgbnir_jax.training.describe import describe_loss, describe_pipeline
 from rgbnir_jax.training.loop import train
 
 

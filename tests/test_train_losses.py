@@ -168,7 +168,8 @@ def test_the_trainer_builds_the_pipeline_the_config_asks_for():
     pipeline, this project's own flip and jitter are off by default, and `describe_pipeline` (train.py --check)
     says so."""
     from rgbnir_jax.training.config import base_config
-    from rgbnir_jax.training.data import describe_pipeline, pipeline_options
+    from rgbnir_jax.training.data import pipeline_options
+    from rgbnir_jax.training.describe import describe_pipeline
 
     assert pipeline_options(base_config("raft_stereo").data) == {"augment": False, "disparity_shift": False,
                                                                  "vertical_crop_resize": False, "color_augment": False}

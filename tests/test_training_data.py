@@ -10,7 +10,8 @@ import pytest
 
 from conftest import REPO_ROOT
 from rgbnir_jax.training.config import base_config, folder_source, procedural_source, validate
-from rgbnir_jax.training.data import describe_pipeline, make_training_pipeline
+from rgbnir_jax.training.data import make_training_pipeline
+from rgbnir_jax.training.describe import describe_pipeline
 from train_helpers import load_config as recipe, train_command
 
 

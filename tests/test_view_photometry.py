@@ -10,7 +10,8 @@ from acquisition.synthetic.camera_pair import BLUR_PX, GAIN, GAMMA, NOISE_DN, WH
 from rgbnir_jax.data.color_augment import StereoColorJitter
 from rgbnir_jax.data.pipeline import make_pipeline
 from rgbnir_jax.training.config import base_config, validate
-from rgbnir_jax.training.data import ProceduralSource, describe_pipeline, pipeline_options
+from rgbnir_jax.training.data import ProceduralSource, pipeline_options
+from rgbnir_jax.training.describe import describe_pipeline
 
 
 def test_camera_differences_follow_their_formula_and_differ_between_views():

@@ -23,7 +23,6 @@ import numpy as np
 from acquisition.synthetic import camera_differences, procedural_scene, render_stereo
 from rgbnir_jax.contract import CLEAN_KEYS, CONDITIONS, IMAGE_KEYS
 from rgbnir_jax.data import detect_format, open_dataset
-from rgbnir_jax.data.errors import DataError
 from rgbnir_jax.data.natural_textures import natural_textures
 from rgbnir_jax.data.pipeline import VerticalCropResize, make_pipeline
 from rgbnir_jax.data.renders import RenderPolicy, read, render_key
@@ -291,62 +290,6 @@ def pipeline_options(data_cfg) -> dict:
     return {"augment": bool(data_cfg.augment), "disparity_shift": bool(data_cfg.disparity_shift),
             "vertical_crop_resize": VerticalCropResize(subsets=subsets) if subsets != () else False,
             "color_augment": bool(data_cfg.get("color_augment", False))}
-
-
-def describe_pipeline(data_cfg) -> list[str]:
-    """The training pipeline's steps in order, one line each (what `train.py --check` prints)."""
-    opts = pipeline_options(data_cfg)
-    mixed = data_cfg.get("mixed") or []
-    first = [data_cfg.train] if not mixed or data_cfg.first_epochs else []  # 0 passes: `train` is never read
-    steps = ["source: " + ", ".join(_describe_source(s) for s in [*first, *mixed])]
-    if mixed:
-        mix = ("shuffled passes over the concatenation (the release's)" if data_cfg.get("mix") == "concat"
-               else "drawn by weight " + ":".join(f"{s.weight:g}" for s in mixed))
-        steps.append(f"schedule: {data_cfg.first_epochs} epoch(s) of the first, then the others {mix}" if first
-                     else f"schedule: the sources {mix}")
-    steps.append("render: " + render_policy(data_cfg).describe())
-    steps.append("shuffle" if data_cfg.shuffle else "in order")
-    if opts["disparity_shift"]:
-        steps.append("disparity shift of synthetic frames, 8-16 px, the clean RGB with the inputs (the release's "
-                     "inputs_disparity_shift)")
-    subsets = vertical_crop_subsets(data_cfg)
-    if subsets != ():
-        which = "every frame" if subsets is None else "SceneFlow " + ", ".join(subsets) + " frames"
-        steps.append(f"vertical crop-resize of {which}, the top two thirds stretched (360 of 540 rows: the "
-                     "release's, for Driving)")
-    if data_cfg.get("crop_mode", "random") == "centre":
-        steps.append(f"centre crop / pad to {tuple(data_cfg.crop)} (the release's img_pad_np)")
-    else:
-        steps.append(f"random crop {tuple(data_cfg.crop)}")
-    if opts["augment"]:
-        steps.append("vertical flip, per-modality brightness/contrast/gamma jitter (this project's; not the paper's)")
-    if opts["color_augment"]:
-        steps.append("RGB colour jitter, one draw per pair or per view in 20 % (RAFT-Stereo's), random grayscale "
-                     "and channel gains (data/color_augment.py)")
-    return steps
-
-
-def _describe_source(spec) -> str:
-    if spec.kind == "procedural":
-        what = "rendered" if spec.render else "not rendered (NIR = luminance)"
-        rig = ", the rig's geometry" if spec.get("geometry", "toy") == "rig" else ""
-        rig += ", world-like" if spec.get("style", "planar") == "world" else ""
-        return f"procedural scenes ({spec.num_scenes}, {spec.height} x {spec.width}{rig}, {what})"
-    try:  # --check reads no data: a folder that is not there is described as either layout
-        layout = detect_format(spec.root)
-    except DataError:
-        layout = None
-    parts = [f"SceneFlow subsets {'+'.join(spec.get('subsets', PAPER_SUBSETS))}"] if layout in (None, "sceneflow") \
-        else []
-    if spec.get("lidar"):
-        parts.append("every frame: its LiDAR points, LiDAR loss")
-    elif layout in (None, "released"):
-        pseudo = spec.get("supervision") == "pseudo"
-        parts.append("real frames: " + ("BPNet pseudo ground truth, sequence loss" if pseudo
-                                        else "their LiDAR points, LiDAR loss"))
-    if float(spec.get("fraction", 1.0)) != 1.0:
-        parts.append(f"first {float(spec.fraction):g}")
-    return f"folder {spec.root}" + (f" ({'; '.join(parts)})" if parts else "")
 
 
 def to_device_batch(batch: dict) -> dict[str, np.ndarray]:

@@ -1,12 +1,72 @@
-"""The loss a config trains with, in words: one line per term with its form and weight (what `train.py --check`
-prints beside the pipeline, `rgbnir_jax.training.data.describe_pipeline`)."""
+"""A config's training in words, what `train.py --check` prints: the data pipeline's steps in order
+(`describe_pipeline`) and the loss's terms with their forms and weights (`describe_loss`)."""
 
 from __future__ import annotations
 
+from rgbnir_jax.data import detect_format
+from rgbnir_jax.data.errors import DataError
+from rgbnir_jax.data.sceneflow import PAPER_SUBSETS
 from rgbnir_jax.training import losses
+from rgbnir_jax.training.data import pipeline_options, render_policy, vertical_crop_subsets
 from rgbnir_jax.training.tasks import loss_form
 
-__all__ = ["describe_loss"]
+__all__ = ["describe_pipeline", "describe_loss"]
+
+
+def describe_pipeline(data_cfg) -> list[str]:
+    """The training pipeline's steps in order, one line each (what `train.py --check` prints)."""
+    opts = pipeline_options(data_cfg)
+    mixed = data_cfg.get("mixed") or []
+    first = [data_cfg.train] if not mixed or data_cfg.first_epochs else []  # 0 passes: `train` is never read
+    steps = ["source: " + ", ".join(_describe_source(s) for s in [*first, *mixed])]
+    if mixed:
+        mix = ("shuffled passes over the concatenation (the release's)" if data_cfg.get("mix") == "concat"
+               else "drawn by weight " + ":".join(f"{s.weight:g}" for s in mixed))
+        steps.append(f"schedule: {data_cfg.first_epochs} epoch(s) of the first, then the others {mix}" if first
+                     else f"schedule: the sources {mix}")
+    steps.append("render: " + render_policy(data_cfg).describe())
+    steps.append("shuffle" if data_cfg.shuffle else "in order")
+    if opts["disparity_shift"]:
+        steps.append("disparity shift of synthetic frames, 8-16 px, the clean RGB with the inputs (the release's "
+                     "inputs_disparity_shift)")
+    subsets = vertical_crop_subsets(data_cfg)
+    if subsets != ():
+        which = "every frame" if subsets is None else "SceneFlow " + ", ".join(subsets) + " frames"
+        steps.append(f"vertical crop-resize of {which}, the top two thirds stretched (360 of 540 rows: the "
+                     "release's, for Driving)")
+    if data_cfg.get("crop_mode", "random") == "centre":
+        steps.append(f"centre crop / pad to {tuple(data_cfg.crop)} (the release's img_pad_np)")
+    else:
+        steps.append(f"random crop {tuple(data_cfg.crop)}")
+    if opts["augment"]:
+        steps.append("vertical flip, per-modality brightness/contrast/gamma jitter (this project's; not the paper's)")
+    if opts["color_augment"]:
+        steps.append("RGB colour jitter, one draw per pair or per view in 20 % (RAFT-Stereo's), random grayscale "
+                     "and channel gains (data/color_augment.py)")
+    return steps
+
+
+def _describe_source(spec) -> str:
+    if spec.kind == "procedural":
+        what = "rendered" if spec.render else "not rendered (NIR = luminance)"
+        rig = ", the rig's geometry" if spec.get("geometry", "toy") == "rig" else ""
+        rig += ", world-like" if spec.get("style", "planar") == "world" else ""
+        return f"procedural scenes ({spec.num_scenes}, {spec.height} x {spec.width}{rig}, {what})"
+    try:  # --check reads no data: a folder that is not there is described as either layout
+        layout = detect_format(spec.root)
+    except DataError:
+        layout = None
+    parts = [f"SceneFlow subsets {'+'.join(spec.get('subsets', PAPER_SUBSETS))}"] if layout in (None, "sceneflow") \
+        else []
+    if spec.get("lidar"):
+        parts.append("every frame: its LiDAR points, LiDAR loss")
+    elif layout in (None, "released"):
+        pseudo = spec.get("supervision") == "pseudo"
+        parts.append("real frames: " + ("BPNet pseudo ground truth, sequence loss" if pseudo
+                                        else "their LiDAR points, LiDAR loss"))
+    if float(spec.get("fraction", 1.0)) != 1.0:
+        parts.append(f"first {float(spec.fraction):g}")
+    return f"folder {spec.root}" + (f" ({'; '.join(parts)})" if parts else "")
 
 
 def _scored(predictions: str, weighting: str, gamma: float) -> str:

@@ -22,7 +22,7 @@ from rgbnir_jax.checkpoint import save_variables
 from rgbnir_jax.checkpoint.saving import check_target
 from rgbnir_jax.training.checkpointing import read_run_state
 from rgbnir_jax.training.config import architecture, hsvnet_architecture
-from rgbnir_jax.training.data import describe_pipeline
+from rgbnir_jax.training.describe import describe_pipeline
 
 
 def extract(workdir, out, *, step: int | None = None, half: bool = False, overwrite: bool = False) -> pathlib.Path:
