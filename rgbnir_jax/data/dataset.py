@@ -52,11 +52,7 @@ def open_dataset(root=DEFAULT_ROOT, *, format: str = "auto", **options):  # noqa
         a folder above several).  Default `data/`.
       format: "auto", "sceneflow", "released", "middlebury", "eth3d" or "kitti" ("auto" tells Middlebury
         and ETH3D scenes apart by path and calibration, `benchmarks.middlebury_or_eth3d`).
-      **options: passed to `SceneFlowDataset` (lighting, seed, focal_px, on_error) or `ReleasedDataset`
-        (lidar_to_camera: a 4x4 LiDAR-mm -> left-camera-mm matrix or a `jai_transform_left.npy` path,
-        overriding a file's own `calibration/lidar_to_left`; supervision: "lidar" or "pseudo" (BPNet dense
-        pseudo ground truth where present), occ_means; filter_errors, max_align_error_ms,
-        max_exposure_error; lidar_filter, alpha, beta; ignore_missing, on_error, conditions, densifier).
+      **options: passed to `SceneFlowDataset` or `ReleasedDataset` (their docstrings list them).
     """
     kind = detect_format(root) if format == "auto" else format
     if kind == "sceneflow":

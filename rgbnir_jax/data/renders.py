@@ -1,21 +1,15 @@
 """Which render of a synthetic frame each pass over the training data reads, and how the pass reaches a source.
 
-The paper renders its synthetic training frames (SceneFlow relit by its image-formation model) as an
-augmentation applied dynamically, so every pass over the data (epoch) sees new lighting, exposure and noise;
-the authors' release pre-renders a fixed set of 10 renders per SceneFlow frame instead
-(`dataloader/augmentor.py`, `SceneFlowConfig(augment_cnt=10)`) and trains on those.  `RenderPolicy` is that
-choice: `"per_epoch"` (the paper's) or `"fixed"` with `renders_per_frame` variants (the release's).
+`RenderPolicy`: "per_epoch", a fresh render (lighting, exposure, noise) every pass (the paper's dynamic
+augmentation), or "fixed", `renders_per_frame` renders reused in turn (the release's pre-rendered set,
+`dataloader/augmentor.py` `SceneFlowConfig(augment_cnt=10)`).  Render r of frame f under seed s has the key
+`render_key(s, f, r)`, as `python -m acquisition render` and `SceneFlowDataset` use it, so a render is the same
+on the fly and on disk.
 
-Render r of frame f under seed s uses the key `fold_in(fold_in(key(s), f), r)` (`render_key`), the key of
-`python -m acquisition render` and `SceneFlowDataset`, so render r of a frame is the same on the fly and on
-disk.  Epoch e reads render `e * n + k` of variant k of a source listing n items per frame (n = 1 in
-training): a fresh render every epoch; under `"fixed"` that index is taken modulo `renders_per_frame`, so a
-run cycles through the same N renders (with n = N, every epoch lists all N, as the release's item list does).
-
-The epoch protocol: a source whose items depend on the pass has `at_epoch(index, epoch)` (and `source[i]` is
-`at_epoch(i, 0)`); `read(source, index, epoch)` calls it, or plain `source[index]` for any other reader.
-`make_pipeline` passes epoch = (the element's position in the repeated stream) // len(source), so a pass is
-counted in the source's own items and training stays exactly resumable from the position alone.
+The epoch protocol: a source whose items depend on the pass has `at_epoch(index, epoch)` (`source[i]` is
+`at_epoch(i, 0)`); `read(source, index, epoch)` calls it, or `source[index]` for any other reader.
+`make_pipeline` passes epoch = (the element's position in the repeated stream) // len(source), so training
+resumes exactly from the position alone.
 """
 
 from __future__ import annotations
@@ -44,8 +38,9 @@ class RenderPolicy:
             raise ValueError(f"renders_per_frame must be a positive integer, got {self.renders_per_frame!r}")
 
     def render_index(self, epoch: int, variant: int = 0, variants: int = 1) -> int:
-        """The render (an integer >= 0) that `epoch` reads of item `variant` of the `variants` a source lists
-        per frame."""
+        """The render `epoch` reads of item `variant` of the `variants` a source lists per frame: `epoch *
+        variants + variant`, modulo `renders_per_frame` under "fixed" (with variants = N every epoch lists
+        all N, as the release's item list does)."""
         if epoch < 0 or not 0 <= variant < variants:
             raise ValueError(f"epoch {epoch} and variant {variant} of {variants} must be non-negative and in range")
         r = int(epoch) * int(variants) + int(variant)

@@ -106,12 +106,11 @@ class FeatureFusionConfig(RAFTStereoConfig):
     """RAFT-Stereo's fields plus the fusion's.
 
     Attributes (beyond `RAFTStereoConfig`'s):
-      fusion: the feature fusion, one of `rgbnir_jax.models.attention.FUSIONS` (`bAFF` is the released one).
-      shared_fusion: the release's name for "NIR goes through the same feature encoder `fnet` as RGB"; when
-        False a second encoder `fnet_nir` encodes NIR.
-      schedule: the ordered correlation volumes each iteration runs one GRU update from, out of
-        `fusion`, `nir`, `rgb`; ("fusion", "nir") is the paper's choice (release option "Nir").
-      valid_iters: iterations at inference when the caller does not say (12, so 24 GRU updates by default).
+      fusion: one of `rgbnir_jax.models.attention.FUSIONS` (`bAFF` is the released one).
+      shared_fusion: NIR goes through RGB's feature encoder `fnet` (the release's name); False: a second `fnet_nir`.
+      schedule: the ordered correlation volumes (`fusion`, `nir`, `rgb`) each iteration runs one GRU update
+        from; ("fusion", "nir") is the paper's (release option "Nir").
+      valid_iters: iterations at inference when the caller does not say (12: 24 GRU updates).
     The release's `shared_backbone` branch uses a module it never builds, so it is refused here.
     """
 
@@ -160,15 +159,12 @@ class HSVNetConfig:
     """Architecture of HSVNet, the learned image fusion (`rgbnir_jax.models.hsvnet`).
 
     Attributes:
-      encoder_norm: the normalisation in the encoder's stem and residual blocks.
-        "instance" (the default): the paper's; its supplement's encoder table ("Residual Block") gives
-        InstanceNorm2d in every residual block, as in RAFT-Stereo's `fnet`, whose pretrained weights the paper
-        starts the encoder from.  PyTorch's InstanceNorm2d has no affine parameters by default (RAFT-Stereo's
-        core/extractor.py builds it so), so this encoder's only tensors are its 16 convolutions and, with
-        `fnet`'s, it computes `fnet`'s features.
-        "batch": the release's class (net/image_fusion.py builds `BasicEncoder` with its default batch norm),
-        which its released `model_image_fusion.pth` needs (scale, bias and running statistics per norm); the
-        project's demo weights were trained with it too.  Files saved before this field existed hold it.
+      encoder_norm: the normalisation in the encoder's stem and residual blocks.  "instance" (the default):
+        the paper's (its supplement's encoder table), as in RAFT-Stereo's `fnet`, whose weights the paper starts
+        from; without affine parameters (PyTorch's default), so the encoder's only tensors are its 16
+        convolutions and with `fnet`'s it computes `fnet`'s features.  "batch": the release's class
+        (net/image_fusion.py), which its `model_image_fusion.pth` and this project's demo weights need; files
+        saved before this field existed hold it.
     """
 
     encoder_norm: str = "instance"

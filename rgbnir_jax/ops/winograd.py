@@ -7,18 +7,8 @@ computes, with the output cut into m x m tiles (m = 2 or 4), each read from an (
 
 The (m + 2)^2 elementwise products summed over input channels are one batched matrix product
 (tile position = batch axis, tiles x Cin @ Cin x Cout), which needs (m + 2)^2 / m^2 multiplies per output
-and channel pair instead of 9: 4 for F(2x2, 3x3) (2.25 x fewer), 2.25 for F(4x4, 3x3) (4 x fewer).
-
-Transform matrices (rows of the transposes as written; r = m + 2):
-
-    F(2, 3):  B^T = [[1, 0, -1, 0], [0, 1, 1, 0], [0, -1, 1, 0], [0, 1, 0, -1]]
-              G   = [[1, 0, 0], [1/2, 1/2, 1/2], [1/2, -1/2, 1/2], [0, 0, 1]]
-              A^T = [[1, 1, 1, 0], [0, 1, -1, -1]]
-    F(4, 3):  B^T = [[4, 0, -5, 0, 1, 0], [0, -4, -4, 1, 1, 0], [0, 4, -4, -1, 1, 0],
-                     [0, -2, -1, 2, 1, 0], [0, 2, -1, -2, 1, 0], [0, 4, 0, -5, 0, 1]]
-              G   = [[1/4, 0, 0], [-1/6, -1/6, -1/6], [-1/6, 1/6, -1/6],
-                     [1/24, 1/12, 1/6], [1/24, -1/12, 1/6], [0, 0, 1]]
-              A^T = [[1, 1, 1, 1, 1, 0], [0, 1, -1, 2, -2, 0], [0, 1, 1, 4, 4, 0], [0, 1, -1, 8, -8, 1]]
+and channel pair instead of 9: 4 for F(2x2, 3x3) (2.25 x fewer), 2.25 for F(4x4, 3x3) (4 x fewer).  The
+transform matrices (B^T, G, A^T) are Lavin and Gray's, `_MATRICES`.
 
 Shapes: x (N, H, W, Cin), any H, W (the padded input is extended to a multiple of m and the output
 cropped); kernel (3, 3, Cin, Cout); bias (Cout,) or None; output (N, H, W, Cout) in x.dtype.  The input and
@@ -67,21 +57,12 @@ def winograd_matrices(tile: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _combine(terms, row):
-    """sum_a row[a] * terms[a], skipping zero coefficients and multiplying only by coefficients != +-1."""
+    """sum_a row[a] * terms[a] over the non-zero coefficients, multiplying only by those other than +-1."""
     out = None
     for coef, term in zip(row, terms):
-        if coef == 0:
-            continue
-        if coef == 1:
-            part, neg = term, False
-        elif coef == -1:
-            part, neg = term, True
-        else:
-            part, neg = term * float(coef), False
-        if out is None:
-            out = -part if neg else part
-        else:
-            out = out - part if neg else out + part
+        if coef:
+            part = term if abs(coef) == 1 else term * float(abs(coef))
+            out = (part if coef > 0 else -part) if out is None else (out + part if coef > 0 else out - part)
     return out
 
 
