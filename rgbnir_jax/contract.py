@@ -1,16 +1,7 @@
-"""The data contract: the names every layer agrees on, and the checks at every public boundary.
-
-Everything that crosses a module boundary (a reader's item, a training batch, a capture's frame, an image
-handed to a model) is described here once:
-
-- `CONDITIONS`: the lighting conditions of the paper's evaluation, `"unknown"` for anything else;
-- `IMAGE_KEYS`: the four images of an RGB-NIR stereo frame; they are also the rig's stream names
-  (`STREAM_NAMES`), since each JAI FS-1600D camera has an RGB and a NIR sensor behind one lens;
-- `IMAGE_FILES`: where a frame folder of the released layout keeps them (`data/README.md`);
-- `RIG_*`: the released rig's stereo geometry, for synthetic scenes like its frames;
-- `PAD_DIVISOR`: the stride models pad their inputs to (the reference demo's `InputPadder(divis_by=32)`);
-- validation: `as_image_batch`, `as_initial_disparity` and friends raise `ValueError` naming the argument
-  and what was wrong, before anything is traced.  Inside `jit` only shapes and dtypes can be checked.
+"""The data contract: the names every layer agrees on (a reader's item, a training batch, a capture's frame,
+an image handed to a model), and the checks at every public boundary: `as_image_batch`,
+`as_initial_disparity` and friends raise `ValueError` naming the argument and what was wrong, before anything
+is traced (inside `jit` only shapes and dtypes can be checked).
 """
 
 from __future__ import annotations
@@ -24,6 +15,8 @@ import numpy as np
 CONDITIONS = ("day", "night", "indoor", "dark-indoor")
 UNKNOWN_CONDITION = "unknown"
 
+# the four images of a frame, also the rig's stream names: each JAI FS-1600D has an RGB and a NIR sensor behind
+# one lens; IMAGE_FILES: where a frame folder of the released layout keeps them (data/README.md)
 IMAGE_KEYS = ("rgb_left", "rgb_right", "nir_left", "nir_right")
 STREAM_NAMES = IMAGE_KEYS
 IMAGE_FILES = {"rgb_left": "rgb/left.png", "rgb_right": "rgb/right.png",
@@ -33,7 +26,7 @@ IMAGE_FILES = {"rgb_left": "rgb/left.png", "rgb_right": "rgb/right.png",
 CLEAN_KEYS = ("rgb_left_clean", "rgb_right_clean")
 DISTORTED_SUFFIX = "_distorted"  # raw captures: `rgb/left_distorted.png`, ... (release `dataloader/inputs.py`)
 
-PAD_DIVISOR = 32
+PAD_DIVISOR = 32  # the stride models pad their inputs to (the reference demo's `InputPadder(divis_by=32)`)
 
 # The released rig's stereo geometry, for synthetic scenes that should look like its frames.  Baseline: 133 mm
 # (the paper, Sec. 3; reference notes Sec. 3).  Focal length: the released calibration's `mtx_left[0, 0]` is not in

@@ -3,10 +3,8 @@
 `conv2d(x, kernel, stride, padding, bf16_products)` computes `lax.conv_general_dilated(x, kernel, (stride,
 stride), ((padding, padding), (padding, padding)), dimension_numbers=("NHWC", "HWIO", "NHWC"))`.
 
-Forward (`forward_conv`): XLA's convolution; with `bf16_products` (CPUs whose bfloat16 matrix products are
-much faster than their convolutions, i.e. with AMX or on Zen 5) bfloat16 stride-1 convolutions run as matrix
-products accumulated in float32: 1x1 as one product, wide 3x3 by Winograd F(2x2, 3x3) (`ops.winograd`), other wide
-ones as one product per tap; narrow full-resolution inputs (memory-bound) through XLA's float32 kernel.
+Forward (`forward_conv`): XLA's convolution, or with `bf16_products` (CPUs whose bfloat16 matrix products are
+much faster than their convolutions: AMX, Zen 5) bfloat16 ones as matrix products accumulated in float32.
 
 Gradients, for square kernels and 0 <= padding <= k - 1, so that they run through the same fast kernels:
 
