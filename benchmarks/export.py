@@ -38,20 +38,12 @@ def _jit_setup(make, h, w, iters):
     return setup
 
 
-def _stablehlo_setup(make, h, w, iters, name):
+def _file_setup(make, h, w, iters, path, write, load):
+    """The model written by `write` (`export_stablehlo` or `to_onnx`) into `path` and read back by `load`."""
     def setup():
         model = make()
-        path = f"{_TMP.name}/{name}.jaxexport"
-        export.export_stablehlo(model, path, height=h, width=w, iters=iters)
-        return export.load_exported(path), _inputs(model, h, w)
-    return setup
-
-
-def _onnx_setup(make, h, w, iters, name):
-    def setup():
-        model = make()
-        path = export.to_onnx(model, f"{_TMP.name}/{name}.onnx", height=h, width=w, iters=iters)
-        return export.load_onnx(path), _inputs(model, h, w)
+        write(model, f"{_TMP.name}/{path}", height=h, width=w, iters=iters)
+        return load(f"{_TMP.name}/{path}"), _inputs(model, h, w)
     return setup
 
 
@@ -71,11 +63,13 @@ def benchmarks(*, quick: bool) -> list[Case]:
         tag = f"{name}_{h}x{w}_{iters}it"
         cases.append(Case(name=f"export_jit_{tag}", setup=_jit_setup(make, h, w, iters), repeats=repeats,
                           units="frames", note="jitted JAX, variables bound"))
-        cases.append(Case(name=f"export_stablehlo_{tag}", setup=_stablehlo_setup(make, h, w, iters, tag),
-                          repeats=repeats, units="frames", note="jax.export artifact, deserialized"))
+        stablehlo = _file_setup(make, h, w, iters, f"{tag}.jaxexport", export.export_stablehlo, export.load_exported)
+        cases.append(Case(name=f"export_stablehlo_{tag}", setup=stablehlo, repeats=repeats, units="frames",
+                          note="jax.export artifact, deserialized"))
         if onnx:
-            cases.append(Case(name=f"export_onnxruntime_{tag}", setup=_onnx_setup(make, h, w, iters, tag),
-                              repeats=repeats, units="frames", note="jax2onnx graph on onnxruntime CPU"))
+            setup = _file_setup(make, h, w, iters, f"{tag}.onnx", export.to_onnx, export.load_onnx)
+            cases.append(Case(name=f"export_onnxruntime_{tag}", setup=setup, repeats=repeats, units="frames",
+                              note="jax2onnx graph on onnxruntime CPU"))
         else:
             print(f"# export_onnxruntime_{tag}: skipped (needs the [export] extra)", file=sys.stderr)
     return cases
