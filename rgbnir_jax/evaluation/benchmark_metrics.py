@@ -115,11 +115,6 @@ def finish_benchmark(frames: Iterable[Mapping]) -> dict:
     return out
 
 
-def benchmark_names(frames: Iterable[Mapping]) -> list[str]:
-    """The benchmarks present in `frames` (`frame_benchmark_stats` results), sorted."""
-    return sorted({f["noc"]["benchmark"] for f in frames if f})
-
-
 def dense_depth_points(frame: Mapping) -> np.ndarray | None:
     """(M, 3) u, v, true disparity of a benchmark item's scored pixels (valid and, where given, non-occluded),
     for depth metrics with the calibration's `doffs` (`metrics.depth_stats`; Middlebury's Z = f B / (d + doffs));

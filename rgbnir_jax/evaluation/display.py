@@ -1,9 +1,8 @@
 """How a disparity map is shown: its colour range, and sparse ground truth spread into visible discs.
 
-`disparity_range` is the one colour range of every disparity picture: `eval.py`'s figures and the colour PNG
-`rgbnir-stereo` writes (`rgbnir_jax.predict.outputs.colour_map`).  With ground truth it is the truth's range,
-so every method is seen on the scale of the scene; without, each map's own middle values, so a few wild
-predictions (a failed match hundreds of pixels off) do not squeeze the scene into one colour.
+`disparity_range` is the one colour range of every disparity picture (`eval.py`'s figures, `rgbnir-stereo`'s
+colour PNG): the ground truth's, else each map's own middle values, so a few wild predictions do not squeeze
+the scene into one colour.
 """
 
 from __future__ import annotations
@@ -60,10 +59,8 @@ def is_sparse(ground_truth) -> bool:
 
 
 def disc_owners(known: np.ndarray, radius: float) -> np.ndarray:
-    """(H, W) int64: per pixel, the flat index of the nearest `known` pixel (Euclidean distance) no farther
-    than `radius` pixels (a float), else -1; each known pixel owns itself.  Spreading values through it draws
-    every sparse point as a disc of that radius, the closer point (in the image) winning where two discs
-    meet."""
+    """(H, W) int64: per pixel, the flat index of the nearest `known` pixel no farther than `radius` pixels
+    (Euclidean), else -1; `spread` through it draws every sparse point as a disc, the nearer point winning."""
     known = np.asarray(known, bool)
     h, w = known.shape
     owner = np.where(known, np.arange(h * w).reshape(h, w), -1)

@@ -1,12 +1,9 @@
 """Pictures of an evaluation (matplotlib, Agg backend, PNG under `out/`).
 
-- `figure_<condition>.png`: the condition's figure frame (runner's `figdata/`) on a grid of equal panels:
-  first the left RGB, NIR, each fused input and the ground-truth disparity; then, a row of methods at a time,
-  each method's disparity with its absolute error against the ground truth in the panel below (`magma`, 0..5
-  px).  The columns are chosen so that no row is less than half full and the picture is near 16:10
-  (`grid_columns`).  Every disparity panel shares one colour map (`turbo`) and one range
-  (`display.disparity_range`: the ground truth's, else the methods' own middle values); pixels without a
-  value are grey.  Sparse ground truth (LiDAR points) and its errors are drawn as discs a few pixels across.
+- `figure_<condition>.png`: the condition's figure frame (the runner's `figdata/`) on a grid of equal panels:
+  the left RGB, NIR, each fused input and the ground truth; then each method's disparity with its |error|
+  (`magma`, 0..5 px) in the panel below.  Every disparity panel shares one colour map (`turbo`) and one range
+  (`display.disparity_range`); pixels without a value are grey; sparse ground truth is drawn as discs.
 - `metrics.png`: a bar chart per metric, bars grouped by method, one colour per condition (and `all`).
 """
 
@@ -54,14 +51,10 @@ def panel_size(image_shape) -> tuple[float, float]:
 
 
 def grid_columns(sections: list[int], panel_wh: tuple[float, float]) -> int:
-    """Columns of a grid of sections of `sections[i]` panels each, each section starting a new row.
-
-    The column count with the lowest cost: the share of empty cells, plus half the |log| of the figure's
-    width / height over `FIGURE_ASPECT` (panels of `panel_wh` inches with their titles and the colour bars),
-    plus `SHORT_ROW_COST` per section whose last row is less than half full.  Every figure of eval.py's
-    (the inputs, then each method's disparity and error) gets one without such a row; only lopsided counts
-    (two inputs over thirteen methods) trade one for a figure that is not a column.
-    """
+    """Columns of a grid of sections of `sections[i]` panels each, each section starting a new row: the count
+    with the lowest cost, the share of empty cells plus half the |log| of the figure's width / height over
+    `FIGURE_ASPECT` (panels of `panel_wh` inches) plus `SHORT_ROW_COST` per section whose last row is less than
+    half full."""
     sections = [n for n in sections if n > 0]
     best = None
     for cols in range(1, max(sections, default=1) + 1):
@@ -92,13 +85,10 @@ def _inputs(folder: pathlib.Path) -> list[tuple[np.ndarray, str, str]]:
 
 
 def figure_panels(folder) -> dict | None:
-    """What a condition's figure shows, from its `figdata/<condition>` folder; None if it has no method.
-
-    Returns `inputs`: (image, title, kind) per panel of the first rows, kind "image", "gray" or "disparity"
-    (the ground truth, last, when there is one; sparse ground truth spread into discs of `disc_radius` px);
-    `methods`: (name, (H, W) disparity, (H, W) |error| in px or None without ground truth, error title);
-    `range`: the disparity colour range (lo, hi) px; `frame_id`; `panel`: a panel's (width, height) inches.
-    """
+    """What a condition's figure shows, from its `figdata/<condition>` folder; None if it has no method:
+    `inputs` ((image, title, kind "image" / "gray" / "disparity") per panel of the first rows, the ground truth
+    last, sparse ground truth spread into discs), `methods` ((name, (H, W) disparity, (H, W) |error| px or None,
+    error title)), `range` ((lo, hi) px), `frame_id` and `panel` (a panel's (width, height), inches)."""
     folder = pathlib.Path(folder)
     methods = [m for m in METHODS if (folder / f"method_{m}.npy").exists()]
     if not methods:
@@ -125,8 +115,7 @@ def figure_panels(folder) -> dict | None:
 
 
 def disc_radius(image_shape, panel_wh: tuple[float, float]) -> float:
-    """The radius in image pixels of a sparse point's disc: `DISC_DISPLAY_PX` across on the picture, and at
-    least 2 px (a disc of 13 pixels, not a cross) where the picture enlarges the image."""
+    """A sparse point's disc radius in image pixels: `DISC_DISPLAY_PX` across on the picture, at least 2 px."""
     return max(2.0, DISC_DISPLAY_PX / 2 * image_shape[1] / (panel_wh[0] * DPI))
 
 
@@ -200,7 +189,7 @@ def metric_bars(results: dict, path) -> pathlib.Path | None:
         ax.axis("off")
     axes[0, 0].legend(fontsize=6, ncol=len(conditions))
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=DPI)
     plt.close(fig)
     return pathlib.Path(path)
 
@@ -208,12 +197,6 @@ def metric_bars(results: dict, path) -> pathlib.Path | None:
 def write_figures(out, results: dict) -> list[pathlib.Path]:
     """All figures of the evaluation in `out` (see module doc); returns the written PNG paths."""
     out = pathlib.Path(out)
-    written = []
-    root = out / FIGDATA
-    for folder in sorted(root.iterdir()) if root.is_dir() else []:
-        if (folder / "meta.json").exists():
-            path = condition_figure(folder, out / f"figure_{folder.name}.png")
-            if path:
-                written.append(path)
-    bars = metric_bars(results, out / "metrics.png")
-    return written + ([bars] if bars else [])
+    paths = [condition_figure(meta.parent, out / f"figure_{meta.parent.name}.png")
+             for meta in sorted((out / FIGDATA).glob("*/meta.json"))]
+    return [path for path in paths + [metric_bars(results, out / "metrics.png")] if path]

@@ -75,26 +75,30 @@ _CONDITION_NOTE = ("the supplement's {c} frames are compared with this run's '{c
                    "indoor frames fall into its day and night split is not in the notes, and Table 1's "
                    "all-conditions RMSE lies above both its day and night values (RGB 8.943 against 4.788 and "
                    "8.486), so its 'all' holds more than the day and night frames.")
-SUPPLEMENT_DAY = PaperTable(
-    "day", "Supplement: per condition, day", f"{PAPER}, supplement, per-condition table (day)", "day",
-    SUPPLEMENT_METRICS, _rows(_SUPPLEMENT_ROWS, SUPPLEMENT_METRICS, (
+
+
+def _supplement(condition: str, values) -> PaperTable:
+    return PaperTable(condition, f"Supplement: per condition, {condition}",
+                      f"{PAPER}, supplement, per-condition table ({condition})", condition, SUPPLEMENT_METRICS,
+                      _rows(_SUPPLEMENT_ROWS, SUPPLEMENT_METRICS, values), _CONDITION_NOTE.format(c=condition), 4)
+
+
+SUPPLEMENT_DAY = _supplement("day", (
         (2.6322, 4.7878, 0.7392, 0.8647, 0.9353), (2.7229, 5.017, 0.7245, 0.8432, 0.9284),
         (2.6491, 5.0697, 0.7283, 0.8398, 0.9323), (2.6449, 4.8911, 0.7367, 0.8647, 0.9377),
         (2.8401, 5.1645, 0.7264, 0.8562, 0.9277), (2.6662, 4.8777, 0.7408, 0.8652, 0.9289),
         (2.6348, 4.7804, 0.7394, 0.8648, 0.9352), (2.6384, 4.8087, 0.7361, 0.8655, 0.937),
         (4.8067, 6.5301, 0.1842, 0.4313, 0.6679), (4.9555, 9.3971, 0.7782, 0.8251, 0.8547),
         (2.5224, 4.6475, 0.7584, 0.8692, 0.9434), (2.5498, 4.6787, 0.771, 0.8586, 0.9240),
-        (2.4938, 4.3216, 0.7765, 0.8665, 0.9414))), _CONDITION_NOTE.format(c="day"), 4)
-SUPPLEMENT_NIGHT = PaperTable(
-    "night", "Supplement: per condition, night", f"{PAPER}, supplement, per-condition table (night)", "night",
-    SUPPLEMENT_METRICS, _rows(_SUPPLEMENT_ROWS, SUPPLEMENT_METRICS, (
+        (2.4938, 4.3216, 0.7765, 0.8665, 0.9414)))
+SUPPLEMENT_NIGHT = _supplement("night", (
         (3.7596, 8.4858, 0.5368, 0.8548, 0.9604), (3.3059, 7.6952, 0.5978, 0.8832, 0.9673),
         (3.0223, 6.1631, 0.5127, 0.8875, 0.9745), (3.3822, 7.2234, 0.5409, 0.8747, 0.9672),
         (3.7542, 8.3078, 0.5408, 0.8548, 0.957), (3.3019, 7.5157, 0.5576, 0.7805, 0.8483),
         (3.2415, 6.809, 0.5422, 0.8823, 0.9685), (3.6597, 7.2938, 0.4821, 0.7238, 0.8175),
         (5.7455, 7.6971, 0.1491, 0.3468, 0.553), (4.0065, 10.4303, 0.5426, 0.7777, 0.8628),
         (3.8131, 9.157, 0.5362, 0.858, 0.9606), (3.2169, 7.1046, 0.5474, 0.8927, 0.9779),
-        (2.9038, 5.5321, 0.5665, 0.8905, 0.9768))), _CONDITION_NOTE.format(c="night"), 4)
+        (2.9038, 5.5321, 0.5665, 0.8905, 0.9768)))
 
 EVAL_TABLES = (TABLE_1, FEATURE_TABLE, SUPPLEMENT_DAY, SUPPLEMENT_NIGHT)
 

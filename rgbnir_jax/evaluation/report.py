@@ -90,7 +90,7 @@ def aggregate(records: list[dict]) -> dict:
             if bench:
                 values.update(benchmark_metrics.finish_benchmark(bench))
                 values["bench_rule"] = "; ".join(benchmark_metrics.BENCHMARK_RULES[b].describe()
-                                                 for b in benchmark_metrics.benchmark_names(bench))
+                                                 for b in sorted({f["noc"]["benchmark"] for f in bench}))
             values["frames"] = len(rows)
             dens = [r["extra"]["density"] for r in rows if "density" in r.get("extra", {})]
             if dens:
@@ -141,8 +141,7 @@ def method_source(method: str, sources: dict[str, str] | None = None) -> str:
 def table_rows(results: dict, metric: str, sources: dict[str, str] | None = None, *, with_source: bool = True
                ) -> tuple[list[str], list[list[str]]]:
     """Header and rows of one metric's table: method label, one cell per condition (the run's own depth rule),
-    and (`with_source`) the method's source and variant (`method_source`).  The paper's numbers are in their
-    own tables (`paper_tables`), beside numbers under the paper's rule only."""
+    and (`with_source`) the method's source and variant (`method_source`)."""
     conditions = list(results)
     digits = TABLE_METRICS[metric][2]
     rows = [[_label(m)] + [_fmt(results[c].get(m, {}).get(metric), digits) for c in conditions]
@@ -169,10 +168,9 @@ def summary_rows(overall: dict, metric_names) -> tuple[list[str], list[list[str]
 def metric_unit(metric: str, max_depth_m=metrics.DEFAULT_MAX_DEPTH_M) -> str:
     """The unit text of `metric`'s table; the failure rate's says what happened to the failures under the rule
     of `max_depth_m` (metres, or None: no cap)."""
-    unit = TABLE_METRICS[metric][1]
     if metric == "depth_fail" and metrics.depth_cap(max_depth_m) is None:
-        unit = "share of LiDAR points with no valid predicted depth, left out of the errors; lower is better"
-    return unit
+        return "share of LiDAR points with no valid predicted depth, left out of the errors; lower is better"
+    return TABLE_METRICS[metric][1]
 
 
 def write_report(out, results: dict, counts: dict, *, title: str, sources: dict[str, str] | None = None,

@@ -23,14 +23,9 @@ def condition_of(frame: dict) -> str:
 def frame_stats(pred: np.ndarray, frame: dict, max_depth_m: float = metrics.DEFAULT_MAX_DEPTH_M
                 ) -> tuple[dict | None, dict | None, dict | None]:
     """(disparity stats, depth stats, benchmark stats) of the (H, W) disparity `pred` (px), each None where
-    the frame has no such ground truth.
-
-    Disparity: against the dense `disparity` where it has finite values.  Depth: at the `lidar_uvd` points
-    ((M, 3) u, v, d or (M, 4) with Z in metres), or on a benchmark item at its scored ground-truth pixels
-    (`benchmark_metrics.dense_depth_points`), with the frame's calibration (`fx`, `baseline_m`, and the
-    principal-point offset from `K_left` / `K_right` or `doffs`), up to `max_depth_m` (inf: no cap).
-    Benchmark: the benchmark's own EPE and bad-pixel statistics (`benchmark_metrics.frame_benchmark_stats`).
-    """
+    the frame has no such ground truth: the dense `disparity`; the `lidar_uvd` points, or on a benchmark item
+    its scored ground-truth pixels, with the frame's calibration, up to `max_depth_m` (inf: no cap); the
+    benchmark's own statistics (`benchmark_metrics.frame_benchmark_stats`)."""
     gt = frame.get("disparity")
     disp = None
     if gt is not None and np.isfinite(gt).any():
@@ -59,8 +54,8 @@ def frame_fields(frame: dict, index: int, fingerprint: str | None = None) -> dic
 
 def result_record(frame: dict, index: int, method: str, pred: np.ndarray, extra, seconds: float, *,
                   max_depth_m: float = metrics.DEFAULT_MAX_DEPTH_M, fingerprint: str | None = None) -> dict:
-    """The `result` record of `method`'s (H, W) disparity `pred` (px) on `frame`, the dataset's item `index`,
-    computed in `seconds`, with the method's JSON-able `extra` (module doc)."""
+    """The `result` record of `method`'s (H, W) disparity `pred` (px) on item `index`, computed in `seconds`,
+    with the method's JSON-able `extra`."""
     disp, depth, bench = frame_stats(pred, frame, max_depth_m)
     return {"kind": "result", **frame_fields(frame, index, fingerprint), "method": method, "disparity": disp,
             "depth": depth, "benchmark": bench, "seconds": seconds, "extra": extra}
