@@ -1,10 +1,6 @@
-"""Boundary handling shared by the classical fusions: one image or a batch in, the same form out.
-
-An RGB-NIR fusion takes `rgb` (H, W, 3) with `nir` (H, W) or (H, W, 1), or a batch `rgb` (N, H, W, 3) with
-`nir` (N, H, W) or (N, H, W, 1); a grey pair (`bayesian_fusion_gray`) takes two (H, W) or two (N, H, W)
-images.  Values are uint8 or float on 0..255.  `rgb_nir_inputs` / `gray_inputs` validate (ValueError naming
-the argument; `rgbnir_jax.contract`) and return batched float32 arrays with a flag saying whether a batch axis was
-added, which `restore` removes again from the result.
+"""Boundary handling shared by the classical fusions: one image or a batch in (`classical` module doc), the same
+form out.  `rgb_nir_inputs` / `gray_inputs` validate (ValueError naming the argument, `rgbnir_jax.contract`) and
+return batched float32 arrays with a flag saying whether a batch axis was added, which `restore` removes.
 """
 
 from __future__ import annotations

@@ -113,17 +113,10 @@ def gaussian_low_pass(img, *, size: int = KERNEL_SIZE, sigma: float = SIGMA):
 
 def adaptive_fusion(rgb, nir, *, add_to: str = "rgb", gain: float = GAIN, alpha: float = ALPHA,
                     window: int = WINDOW, kernel_size: int = KERNEL_SIZE, sigma: float = SIGMA):
-    """Awad et al. 2019 as `ColorPreserveFusion.m` computes it (module doc): rgb + gain M highpass(nir).
-
-    Args:
-      rgb: (H, W, 3) or (N, H, W, 3), uint8 or float on 0..255.
-      nir: (H, W) / (H, W, 1), or (N, H, W) / (N, H, W, 1) with a batch, on 0..255.
-      add_to: "rgb" (the authors' code: the detail added to each of R, G, B) or "luminance" (the paper
-        supplement's variant: added to the studio-swing YCbCr luminance, then back to RGB).
-      gain, alpha, window, kernel_size, sigma: the code's constants (1.5, 0.5, 5, 19, 3.7478 px) by default.
-    Returns:
-      The fused image in rgb's shape, float32 on 0..255, saturated (round it for the code's uint8 output).
-    """
+    """Awad et al. 2019 as `ColorPreserveFusion.m` computes it (module doc): rgb + gain M highpass(nir), the
+    fused image in rgb's shape ((H, W, 3) or (N, H, W, 3); nir (H, W[, 1]) or (N, H, W[, 1]); 0..255), float32
+    on 0..255, saturated (round it for the code's uint8 output).  `add_to`: "rgb" (the authors' code) or
+    "luminance" (the supplement's variant); gain, alpha, window, kernel_size, sigma: the code's constants."""
     if add_to not in ADD_TO:
         raise ValueError(f"add_to must be one of {ADD_TO}, got {add_to!r}")
     window, kernel_size = check_positive_int(window, "window"), check_positive_int(kernel_size, "kernel_size")

@@ -102,15 +102,9 @@ def _options(lam, em_iters, inner_iters):
 
 def bayesian_fusion_gray(infrared, visible, *, lam: float = LAMBDA, em_iters: int = EM_ITERS,
                          inner_iters: int = INNER_ITERS, clip: bool = True):
-    """`BayesFusion(im2double(infrared), im2double(visible))` (module doc), on 0..255.
-
-    Args:
-      infrared, visible: (H, W) or (N, H, W), uint8 or float on 0..255 (scaled to 0..1 inside, as im2double).
-      lam, em_iters, inner_iters: the code's lambda 0.5, 15 EM iterations, 2 inner steps by default.
-      clip: saturate to 0..255 (as writing the code's result to an image does); False gives `255 (X + V)` as is.
-    Returns:
-      The fused image, float32 (H, W) or (N, H, W) on 0..255.
-    """
+    """`BayesFusion(im2double(infrared), im2double(visible))` (module doc): (H, W) or (N, H, W) images on 0..255 in,
+    the fused image out, float32 in their shape on 0..255.  lam, em_iters, inner_iters: the code's 0.5, 15, 2;
+    `clip`: saturate to 0..255 (as writing the code's result to an image does), else `255 (X + V)` as is."""
     lam, em_iters, inner_iters = _options(lam, em_iters, inner_iters)
     u, v, single = gray_inputs(infrared, visible, ("infrared", "visible"))
     out = _bayes(u / 255.0, v / 255.0, lam, em_iters, inner_iters) * 255.0
@@ -119,15 +113,8 @@ def bayesian_fusion_gray(infrared, visible, *, lam: float = LAMBDA, em_iters: in
 
 def bayesian_fusion(rgb, nir, *, lam: float = LAMBDA, em_iters: int = EM_ITERS, inner_iters: int = INNER_ITERS,
                     clip: bool = True):
-    """The paper's RGB-NIR use of Zhao et al.: `bayesian_fusion_gray(nir, channel)` for each of R, G, B.
-
-    Args:
-      rgb: (H, W, 3) or (N, H, W, 3); nir: (H, W) / (H, W, 1) or (N, H, W) / (N, H, W, 1); 0..255.
-      lam, em_iters, inner_iters, clip: as `bayesian_fusion_gray` (each channel is fused on its own, its own
-        tau means included).
-    Returns:
-      The fused image in rgb's shape, float32 on 0..255.
-    """
+    """The paper's RGB-NIR use of Zhao et al.: `bayesian_fusion_gray(nir, channel)` for each of R, G, B (each with
+    its own tau means); rgb and nir as the `classical` module doc, the fused image in rgb's shape, 0..255."""
     lam, em_iters, inner_iters = _options(lam, em_iters, inner_iters)
     rgb, nir, single = rgb_nir_inputs(rgb, nir)
     n, h, w, _ = rgb.shape

@@ -3,20 +3,13 @@
 Each takes `rgb` (H, W, 3) with `nir` (H, W) or (H, W, 1), or a batch `rgb` (N, H, W, 3) with `nir` (N, H, W) or
 (N, H, W, 1), uint8 or float on 0..255, and returns the fused image in rgb's shape, float32 on 0..255 (saturated).
 Arguments are validated before tracing (ValueError naming the argument); tuning parameters are static,
-keyword-only Python values.  This module is the one to import from; it re-exports the two that live in their
-own files.
-
-- `adaptive_fusion` (`adaptive.py`): Awad, Elliethy and Aly, "Adaptive near-infrared and visible fusion for fast
-  image enhancement", IEEE Trans. Computational Imaging 6, 2019, as their `ColorPreserveFusion.m` / `LCP.m`
-  (repo `ahmed-elliethy/rgb_ni_fusion`) compute it.
-- `bayesian_fusion`, `bayesian_fusion_gray` (`bayesian.py`): Zhao, Xu, Zhang, Liu and Zhang, "Bayesian fusion for
-  infrared and visible images", Signal Processing 177, 2020, as their `BayesFusion.m` (repo
-  `Zhaozixiang1228/IVIF-Bayesian-Fusion`) computes it; per R, G, B channel with NIR as the infrared image.
+keyword-only Python values.  This module is the one to import from:
+- `adaptive_fusion` (`adaptive.py`: Awad et al. 2019) and `bayesian_fusion`, `bayesian_fusion_gray`
+  (`bayesian.py`: Zhao et al. 2020, per R, G, B channel with NIR as the infrared image), each as its authors'
+  MATLAB code computes it;
 - `ycbcr_fusion`: Herrera-Arellano, Peregrina-Barreto and Terol-Villalobos, "Color outdoor image enhancement by
-  V-NIR fusion and weighted luminance", IEEE ROPEC 2019, as the CVPR 2025 paper's supplement writes it (no public
-  code exists; the choices it leaves open are stated in the function's docstring).
-- `hsv_fusion`: Fredembach and Suesstrunk, "Colouring the near-infrared", IS&T CIC 2008: NIR blended into the
-  V of HSV (0.5 / 0.5 in the paper's comparison).
+  V-NIR fusion and weighted luminance", IEEE ROPEC 2019, as the paper's supplement writes it (no public code);
+- `hsv_fusion`: Fredembach and Suesstrunk, "Colouring the near-infrared", IS&T CIC 2008 (NIR blended into V);
 - `channel_sum`: the saturating per-channel sum `min(RGB + NIR, 255)`.
 """
 
@@ -71,10 +64,7 @@ def ycbcr_fusion(rgb, nir, *, i_max: float = 255.0):
     - m from the unclipped Y'; only the final RGB is saturated.
     With `nir` equal to Y the output is `rgb` (l_V = 0, Y' = Y, m = 0).
 
-    Args:
-      rgb: (H, W, 3) or (N, H, W, 3); nir: (H, W) / (H, W, 1) or (N, H, W) / (N, H, W, 1); 0..255.
-      i_max: the intensity that normalises NIR - Y (255).
-    Returns: the fused image in rgb's shape, float32 on 0..255.
+    rgb, nir: as the module doc; returns the fused image in rgb's shape, float32 on 0..255.
     """
     if not (isinstance(i_max, (int, float)) and i_max > 0):
         raise ValueError(f"i_max must be a positive number, got {i_max!r}")
@@ -89,12 +79,8 @@ def ycbcr_fusion(rgb, nir, *, i_max: float = 255.0):
 
 
 def hsv_fusion(rgb, nir, *, weight: float = 0.5):
-    """HSV V-blend (Fredembach 2008): `V' = (1 - weight) V + weight NIR`, H and S kept, back to RGB.
-
-    Args:
-      rgb, nir: as the module doc; weight: the NIR share in [0, 1] (0.5 in the paper's comparison).
-    Returns: the fused image in rgb's shape, float32 on 0..255.  With `nir == V` the output is `rgb`.
-    """
+    """HSV V-blend (Fredembach 2008): `V' = (1 - weight) V + weight NIR`, H and S kept, back to RGB: the fused
+    image in rgb's shape, float32 on 0..255 (`rgb` itself where `nir == V`); weight: the NIR share in [0, 1]."""
     weight = check_unit_interval(weight, "weight")
     rgb, nir, single = rgb_nir_inputs(rgb, nir)
     hsv = rgb_to_hsv(rgb / 255.0)
