@@ -37,14 +37,10 @@ def cache_dir() -> pathlib.Path:
     return pathlib.Path(base) / "rgbnir-jax" / "xla"
 
 
-def _enabled_by_environment() -> bool:
-    return os.environ.get(CACHE_ENV, "1").strip().lower() not in ("0", "false", "no", "off")
-
-
 def enable_compile_cache(enabled: bool = True) -> pathlib.Path | None:
     """Keep compiled programs in `cache_dir()` from now on (what compiles after the call); the folder used, or
     None when turned off (`enabled=False`, `RGBNIR_COMPILE_CACHE=0`) or unusable.  A folder JAX was given is kept."""
-    if not (enabled and _enabled_by_environment()):
+    if not enabled or os.environ.get(CACHE_ENV, "1").strip().lower() in ("0", "false", "no", "off"):
         return None
     given = jax.config.jax_compilation_cache_dir
     if given:
