@@ -32,8 +32,7 @@ def disparity_png16(disparity: np.ndarray) -> np.ndarray:
 
 def png16_losses(disparity: np.ndarray, png16: np.ndarray | None = None) -> dict[str, int]:
     """What `disparity_png16` (or the `png16` it gave) cannot keep, in pixels: `zeros` (every 0 = invalid it
-    holds: negative or non-finite values, and those up to 1/512 px, which round to 0) and `saturated`
-    (values that round above 65535, i.e. beyond 65535.5 / 256 = 255.998 px, written as 65535)."""
+    holds) and `saturated` (values beyond 65535.5 / 256 = 255.998 px, written as 65535)."""
     d = np.asarray(disparity, np.float64)
     png16 = disparity_png16(d) if png16 is None else png16
     return {"zeros": int(np.count_nonzero(png16 == 0)),
@@ -41,9 +40,8 @@ def png16_losses(disparity: np.ndarray, png16: np.ndarray | None = None) -> dict
 
 
 def colour_map(disparity: np.ndarray, ground_truth: np.ndarray | None = None) -> np.ndarray:
-    """(H, W, 3) uint8 BGR: OpenCV's turbo map of the (H, W) disparity over `evaluation.display.disparity_range`
-    (the ground truth's range when given, else the map's own middle values, so a few wild pixels do not make
-    it one colour); black where the disparity is not finite."""
+    """(H, W, 3) uint8 BGR: OpenCV's turbo map of the (H, W) disparity over `evaluation.display.disparity_range`;
+    black where the disparity is not finite."""
     d = np.asarray(disparity, np.float32)
     lo, hi = disparity_range(d, ground_truth=ground_truth)
     scaled = np.clip((np.nan_to_num(d, nan=lo, posinf=hi, neginf=lo) - lo) / (hi - lo), 0, 1)
@@ -100,13 +98,9 @@ def output_paths(out: pathlib.Path, stem: str) -> list[pathlib.Path]:
 def write_outputs(out: pathlib.Path, stem: str, disparity: np.ndarray, rgb_left: np.ndarray,
                   calibration: dict | None) -> tuple[list[pathlib.Path], dict[str, int]]:
     """Write every output of one input pair under `out` as `<stem><suffix>` (`stem` may hold subfolders), each
-    file complete or absent (module doc).
-
-    Returns the paths written and what the lossy outputs left out, in pixels: `negative` (raw predictions
-    below 0, kept as they are in `.npy` / `.pfm`), `png16_zeros` / `png16_saturated` (`png16_losses`: the
-    zeros `_disp16.png` holds, and the values it saturated) and `ply_dropped` (pixels without a valid depth,
-    left out of the point cloud; 0 without one).
-    """
+    file complete or absent.  Returns the paths written and what the lossy outputs left out, in pixels:
+    `negative` (raw predictions below 0, kept in `.npy` / `.pfm`), `png16_zeros` / `png16_saturated`
+    (`png16_losses`) and `ply_dropped` (pixels without a valid depth; 0 without a point cloud)."""
     npy, pfm, png16_path, colour_path, ply = output_paths(out, stem)
     npy.parent.mkdir(parents=True, exist_ok=True)
     disparity = np.asarray(disparity, np.float32)

@@ -87,11 +87,9 @@ def with_dependents(models) -> list[str]:
 
 
 def prepare_out(out: pathlib.Path, state: dict, fresh: bool, retrain=()) -> list[str]:
-    """Record `state` in `out/ordering.json`, refusing an earlier record with other settings unless `fresh`
-    (remove everything this command wrote) or unless each model whose settings differ is in `retrain` or trained
-    from one that is (then those models' runs and the evaluation are removed, to be redone; a model whose
-    settings are the recorded ones is kept, so the same command resumes an interrupted retraining).  Returns
-    the models removed."""
+    """Record `state` in `out/ordering.json`; an earlier record with other settings is refused unless `fresh` or
+    each model whose settings differ is in `retrain` or trained from one that is (their runs and the evaluation
+    are removed, to be redone).  Returns the models removed."""
     out.mkdir(parents=True, exist_ok=True)
     path = out / STATE_FILE
     if fresh:

@@ -32,17 +32,10 @@ def import_pycolmap():
 
 
 def reconstruct(images: dict, K: np.ndarray, workdir, *, threads: int = 2, seed: int = 0) -> SparseModel:
-    """Reconstruct a sparse model from `images`.
-
-    Args:
-      images: name (a file name such as `000.png`) -> (H, W, 3) or (H, W, 1) uint8 image, all one size.
-      K: (3, 3) pinhole intrinsics of every image (px).
-      workdir: a folder for `images/`, `database.db` and `sparse/` (emptied first).
-      threads: CPU threads for SIFT, matching and the mapper; seed: the mapper's random seed.
-    Returns:
-      the `SparseModel` of the largest reconstruction (most registered images), or an empty one when the
-      mapper found none.
-    """
+    """The `SparseModel` of the largest reconstruction (most registered images; empty when there is none) of
+    `images` (file name such as `000.png` -> (H, W, 3) or (H, W, 1) uint8, one size) with the (3, 3) pinhole
+    intrinsics `K` (px), in `workdir` (emptied first: `images/`, `database.db`, `sparse/`), with `threads` CPU
+    threads and the mapper's random `seed`."""
     pycolmap = import_pycolmap()
     if not images:
         raise ValueError("images must hold at least one image")
