@@ -11,10 +11,9 @@ Conventions (reference notes section 3):
 - Pinhole projection with `mtx_left`; disparity `d = fx * B / Z + (cx_left - cx_right)` with B = |T| (mm),
   the second term being zero for rectified cameras with a shared principal point.  The right view sees
   the point at `u - d`.
-- Occlusion filter (`refine_disparity_points`): drop point i when some point j lies within `alpha * d_i`
-  pixels of it and `d_i < beta * d_j` (i is much deeper than a close neighbour, so it shows through a
-  foreground surface).  This is the release's behaviour; the paper's Algorithm 1 prints the second
-  inequality the other way round.
+- The occlusion filter (`refine_disparity_points`: a point much deeper than a close neighbour shows through
+  a foreground surface) is the release's; the paper's Algorithm 1 prints its second inequality the other way
+  round.
 """
 
 from __future__ import annotations
@@ -52,17 +51,12 @@ def load_lidar_to_camera(path) -> np.ndarray:
 
 def project_lidar(points_m: np.ndarray, calibration: dict, *, lidar_to_camera: np.ndarray | None = None,
                   image_size: tuple[int, int] | None = None) -> dict:
-    """Project LiDAR points into the left view and give their disparity.
+    """Project (N, 3) LiDAR points in metres (LiDAR frame) into the left view of `calibration` (`mtx_left`,
+    `mtx_right` 3x3, `T` (3,) mm) through `lidar_to_camera` (4x4 LiDAR-mm -> left-camera-mm, default
+    `DEFAULT_LIDAR_TO_LEFT_MM`); with `image_size` (height, width) points outside the image are dropped.
 
-    Args:
-      points_m: (N, 3) LiDAR points in metres (LiDAR frame).
-      calibration: dict with `mtx_left`, `mtx_right` (3x3) and `T` (3,) in mm.
-      lidar_to_camera: 4x4 LiDAR-mm -> left-camera-mm (default `DEFAULT_LIDAR_TO_LEFT_MM`).
-      image_size: (height, width); points outside the image are dropped when given.
-
-    Returns:
-      dict of `uvd` (M, 3) float32 (u, v pixels in the left view, disparity pixels), `u_right` (M,) float32,
-      `depth_mm` (M,) float32, `index` (M,) int64 (rows of `points_m` kept).
+    Returns `uvd` (M, 3) float32 (u, v and disparity, pixels), `u_right` (M,) float32, `depth_mm` (M,) float32
+    and `index` (M,) int64, the rows of `points_m` kept.
     """
     pts = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
     m = DEFAULT_LIDAR_TO_LEFT_MM if lidar_to_camera is None else np.asarray(lidar_to_camera, np.float64)

@@ -6,8 +6,7 @@ See `layout.py` and `data/README.md` for the layout.  Every HDF5 file in a seque
 `align_error` / `exposure_error` are skipped at indexing (`frame_filters`, counted in `filtered`).  Items
 follow `open_dataset`'s contract:
 
-- images: `rgb/left.png`, ...; a view stored only as `*_distorted.png` (raw) is rectified as the release does
-  (`rectify.py`), and the LiDAR points are then projected with the rectified camera;
+- images: `rgb/left.png`, ...; raw `*_distorted.png` views are rectified as the release does (`rectify.py`);
 - `disparity`: `disparity/gt` when present (synthetic, `dense_gt="exact"`), else with `supervision="pseudo"`
   the masked `disparity/bpnet` (`dense_gt="pseudo"`), else the LiDAR points rasterised to their pixels
   (`dense_gt="none"`, `lidar=True` when there are points); NaN where unknown;
@@ -16,10 +15,9 @@ follow `open_dataset`'s contract:
   camera matrix: the `lidar_to_camera` argument, else the file's `calibration/lidar_to_left` (this project's
   captures), else the release's (`lidar.DEFAULT_LIDAR_TO_LEFT_MM`).
 
-A capture's working folders are not frames: hidden entries (`.staging-<id>/`, temporaries) and a frame folder
-that still holds `UNCOMMITTED_MARKER` without an HDF5 entry (the frame in flight when a capture was killed) are
-skipped.  A dataset that fails to read (the capture writes HDF5's Fletcher-32 checksum, so flipped bytes do)
-is a `DataError` naming the file, the frame and the dataset.
+A capture's working folders are not frames: hidden entries and a folder holding `UNCOMMITTED_MARKER` without
+an HDF5 entry (the frame in flight when a capture was killed) are skipped.  A dataset that fails to read (a
+Fletcher-32 checksum, a damaged file) is a `DataError` naming the file, the frame and the dataset.
 """
 
 from __future__ import annotations

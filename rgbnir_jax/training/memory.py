@@ -1,12 +1,9 @@
 """Keep the train step's peak resident set small: compiler options, and a clean heap before the first step.
 
-XLA's compilation of the train step allocates much memory on the C heap and frees it when done, but
-glibc keeps the freed pages in its arenas: they stay in the process's resident set, and the step's own buffers
-are then allocated on top of them.  `malloc_trim(0)` returns the free pages, so the peak resident set becomes
-the step's working set rather than compilation leftovers plus the working set.  A no-op where the C library is
-not glibc.  `compile_step` compiles ahead of the first step (saying so on stderr) and trims before running it,
-so the compiler's leftovers and the step's buffers never add up; it also drops JAX's tracing caches (the traced
-and lowered step, the parameter initialisation's programs).
+XLA's compilation of the train step frees much C-heap memory that glibc keeps in its arenas, in the resident
+set, under the step's own buffers.  `compile_step` compiles ahead of the first step and then returns those
+pages (`malloc_trim(0)`; a no-op without glibc) and drops JAX's tracing caches, so the compiler's leftovers
+and the step's buffers never add up.
 
 `TRAIN_STEP_CPU_OPTIONS`, XLA CPU options for the train step alone:
 
