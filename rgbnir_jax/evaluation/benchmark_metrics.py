@@ -53,18 +53,10 @@ def _rule(benchmark: str) -> BenchmarkRule:
 
 
 def benchmark_stats(pred, gt, benchmark: str, mask_nocc=None, *, scope: str = "noc") -> dict:
-    """One frame's statistics under `benchmark`'s rule.
-
-    Args:
-      pred: (H, W) predicted disparity of the left view, pixels (non-finite values are scored as 0 px).
-      gt: (H, W) true disparity, pixels; NaN, inf or <= 0 where unknown.
-      benchmark: a key of `BENCHMARK_RULES` (the reader's `benchmark` field).
-      mask_nocc: optional (H, W) bool, True on non-occluded pixels; used when `scope="noc"`.
-      scope: "noc" (valid and non-occluded, where the mask is given) or "all" (every valid pixel).
-    Returns:
-      {"benchmark", "n" (scored pixels), "sum_abs" (px), "n_bad", "frame_epe" (px), "frame_bad" (share)};
-      the last two are NaN when n = 0.
-    """
+    """One frame's statistics under `benchmark`'s rule (a key of `BENCHMARK_RULES`): {"benchmark", "n" (scored
+    pixels), "sum_abs" (px), "n_bad", "frame_epe" (px), "frame_bad" (share; both NaN when n = 0)}.  `pred`, `gt`:
+    (H, W) disparities in pixels (gt NaN, inf or <= 0 where unknown; a non-finite prediction scored as 0 px);
+    `mask_nocc`: (H, W) bool, True on non-occluded pixels, used with `scope="noc"` ("all": every valid pixel)."""
     rule = _rule(benchmark)
     if scope not in SCOPES:
         raise ValueError(f"scope must be one of {SCOPES}, got {scope!r}")

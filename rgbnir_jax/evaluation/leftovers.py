@@ -1,10 +1,8 @@
 """What a failed `eval.py` leaves in its `--out`: nothing, when it wrote no record there.
 
-A run that fails before its first record (a bad flag, no method that can run, a dataset that does not open,
-an interrupt or running out of memory on the first frame) takes out what it put into `--out` itself: the
-lock file, `run.json`, an empty `frames.jsonl`, the first frame's figure data, then the folder and the folders
-above it that it created, each only while empty.  Nothing that was there before the run is touched, and a
-run that wrote records keeps them all, so running the same command again resumes from there.
+A run that fails before its first record takes out what it put into `--out` itself (`OWN_NAMES`: the lock file,
+`run.json`, an empty `frames.jsonl`, the figure data), then the folders it created, each only while empty.
+Nothing that was there before is touched, and a run that wrote records keeps them all (the rerun resumes).
 """
 
 from __future__ import annotations

@@ -1,15 +1,10 @@
 """The paper's published numbers (Kim & Baek, CVPR 2025, and its supplement), whole tables, as plain data.
 
 Every number is as the reference notes (section 6, "Published figures") transcribe the paper: the released real
-test set, depth at LiDAR points in metres (MAE, RMSE; lower is better), delta_k the share of points with
-max(z_pred / z_gt, z_gt / z_pred) <= 1.25^k (higher is better), detection mAP of YOLO on each input (higher is
-better).  The paper names no depth cap and no rule for failed predictions (`metrics`, the no-cap rule).
-
-A table is a `PaperTable`: which lighting condition of `results.json` its numbers match (`all`, `day`,
-`night`), its metrics (the names `metrics.py` gives them; `map` / `map_supplement` are the paper's only), and
-its rows keyed by the project's names: `eval.py`'s method names (`methods.METHODS`) for the evaluation tables,
-the ablation driver's variant names (`rgbnir_jax.experiments.ablations.variants`, the release's option names)
-for the ablation tables.
+test set, depth at LiDAR points in metres (MAE, RMSE), delta_k as `metrics` computes it, YOLO's detection mAP on
+each input.  A `PaperTable`'s rows are keyed by `eval.py`'s method names, or for the ablation tables by the
+ablation driver's variant names (the release's option names); its metrics by `metrics.py`'s names (`map` /
+`map_supplement` are the paper's only).
 """
 
 from __future__ import annotations
@@ -26,10 +21,9 @@ SUPPLEMENT_METRICS = ("depth_mae", "depth_rmse", "delta1", "delta2", "delta3")
 
 @dataclasses.dataclass(frozen=True)
 class PaperTable:
-    """One of the paper's tables: `key`, `title`, `source` (where in the paper), `condition` (the results'
-    condition its numbers match), `metrics`, `rows` ({row name: {metric: value}}, the paper's row order),
-    `note` (what to know when reading it beside this project's numbers) and `digits` (the decimals the paper
-    prints, used for this project's numbers too)."""
+    """One of the paper's tables: `source` (where in the paper), `condition` (of `results.json` its numbers match),
+    `rows` ({row name: {metric: value}}, the paper's order), `note` (what to know beside this project's numbers)
+    and `digits` (the decimals the paper prints, used for ours too)."""
 
     key: str
     title: str

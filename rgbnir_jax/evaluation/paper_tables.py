@@ -24,15 +24,10 @@ RULE = ("the paper's depth rule: " + metrics.depth_rule(None).replace(" (the pap
 
 
 def paper_comparison(dataset) -> tuple[bool, str]:
-    """(whether the paper's tables belong beside results on `dataset`, why): one phrase for the report.
-
-    True only for the released layout holding real captures of the authors' rig: a `ReleasedDataset`
-    (possibly behind a wrapper with a `.dataset` attribute, such as eval.py's first-N-frames view) whose HDF5
-    files carry none of what this project's capture writer (`acquisition/storage.py`) adds, a
-    `calibration/lidar_to_left` or a frame's `clock_correction_ns` attribute, and whose frames have no
-    `disparity/gt` (the rendered synthetic data).  The paper's test split itself is not marked in
-    the files: released training sequences would pass too.
-    """
+    """(whether the paper's tables belong beside results on `dataset`, why): True only for a `ReleasedDataset`
+    (possibly behind wrappers with a `.dataset`) whose HDF5 files carry nothing this project's capture writer adds
+    (`calibration/lidar_to_left`, a frame's `clock_correction_ns`) and no rendered `disparity/gt`.  The paper's
+    test split is not marked in the files: released training sequences pass too."""
     count = len(dataset)
     while not isinstance(dataset, ReleasedDataset) and hasattr(dataset, "dataset"):
         dataset = dataset.dataset
@@ -75,12 +70,9 @@ def paper_rule_values(results: dict, condition: str, name: str) -> dict | None:
 
 def table_rows(table: PaperTable, results: dict, *, names=None, short: bool = False
                ) -> tuple[list[str], list[list[str]]]:
-    """Header and rows of `table` beside `results` (`results.json`'s dict, or any {condition: {name: values}}).
-
-    Rows: `names` (default every row of the paper's table, in its order).  Columns: per metric, this run's value under the paper's
-    rule and the paper's (mAP: the paper's only), then this run's failed points ("k of n", the paper's rule).
-    `short`: terse headers for the terminal ("MAE", "paper", ...).
-    """
+    """Header and rows of `table` beside `results` ({condition: {name: values}}): a row per name of `names`
+    (default every row of the paper's table); per metric this run's value under the paper's rule and the paper's
+    (mAP: the paper's only), then this run's failed points ("k of n").  `short`: terse headers for the terminal."""
     header = ["method"]
     for metric in table.metrics:
         if short:

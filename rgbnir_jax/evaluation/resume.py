@@ -40,13 +40,9 @@ def setting_differences(old, new, prefix: str = "") -> list[str]:
 
 
 def prepare_out(out: pathlib.Path, info: dict, methods: dict[str, dict], fresh: bool) -> None:
-    """Check that `out`'s earlier records were made by the same run (`runner` module doc), then write
-    `run.json`.
-
-    `info`: the dataset, its frame count and frame list, the run's settings; `methods`: each method's
-    parameters.  Methods new to `out` are added; a method present in both must have the same parameters.
-    `fresh`: the records, their temporary and the figure data are removed first.
-    """
+    """Check that `out`'s earlier records were made by the same run (`info`: the dataset, its frames, the settings;
+    `methods`: each method's parameters, which must match where `out` has the method), then write `run.json`
+    with the new methods added.  `fresh`: the records, their temporary and the figure data are removed first."""
     out.mkdir(parents=True, exist_ok=True)
     run_path, frames_path = out / RUN_FILE, out / FRAMES_FILE
     if fresh:
@@ -143,9 +139,8 @@ class Progress:
 
 def start_run(out: pathlib.Path, dataset, runner, methods: list[Method], *, identity: str, settings: dict,
               fresh: bool, say: Callable[[str], None]) -> tuple[Progress, list | None]:
-    """Check and record the run in `out` (`prepare_out`: the dataset `identity`, its frames, `settings`, each
-    method's parameters), take out the records of changed frames, and say how much a resumed run reuses.
-    Returns the progress so far and the frames' fingerprints (None: the dataset's files are unknown)."""
+    """Check and record the run in `out` (`prepare_out`), take out the records of changed frames and say how much
+    a resumed run reuses; returns the progress so far and the frames' fingerprints (None: files unknown)."""
     names = frame_paths(dataset)
     info = {"dataset": identity, "frames": len(dataset), "frame_list": frame_list_digest(names),
             "settings": settings}
