@@ -59,10 +59,8 @@ def variant_config(variant: av.Variant, budget: av.Budget, base: str | pathlib.P
 
 
 def prepare_out(out: pathlib.Path, state: dict, fresh: bool) -> None:
-    """Check `out/ablation.json` against `state` ({ablation, budget, variants: {name: config}}), then write it.
-
-    Raises ValueError (nothing changed) when `out` holds results made with other settings and not `fresh`.
-    """
+    """Check `out/ablation.json` against `state` ({ablation, budget, variants: {name: config}}), then write it;
+    ValueError (nothing changed) when `out` holds results made with other settings and not `fresh`."""
     path = out / STATE_FILE
     state = json.loads(json.dumps(state))  # as it is read back (tuples as lists)
     if fresh:
@@ -117,25 +115,21 @@ def _fmt(value, scale: float = 1.0, digits: int = 3) -> str:
 
 
 def table_rows(ablation: str, results: list[dict], *, paper: bool = True) -> list[dict]:
-    """The table's rows: one per variant run (its change; `paper`: the paper's {metric: value} where the paper has
-    the variant, else None; `paper_rule`: ours under the paper's depth rule, {depth_mae, depth_rmse, delta1..3,
-    depth_failures, depth_points}, None for results made before they were kept; `depth_rmse_m` under the
-    evaluation's 80 m cap; EPE, bad-3), then, with `paper`, one per row of the paper's table not run here."""
-    rows = []
-    for r in results:
-        rows.append({"variant": r["variant"], "changes": r["describe"],
-                     "paper": av.PAPER[ablation].get(r["variant"]) if paper else None,
-                     "paper_rule": r["all"].get(PAPER_RULE_KEY),
-                     "depth_rmse_m": r["all"].get("depth_rmse"), "epe_px": r["all"].get("disp_mae"),
-                     "bad3": None if r["all"].get("disp_lt3") is None else 1.0 - r["all"]["disp_lt3"],
-                     "epe_by_condition": {c: v.get("disp_mae") for c, v in r["conditions"].items()},
-                     "train_steps": r["train"].get("step"), "train_epe_px": r["train"].get("epe")})
+    """The table's rows: one per variant run (`paper`: the paper's {metric: value} or None; `paper_rule`: ours
+    under the paper's depth rule, None for results made before it was kept; `depth_rmse_m` under the 80 m cap;
+    EPE, bad-3), then, with `paper`, one per row of the paper's table not run here."""
+    rows = [{"variant": r["variant"], "changes": r["describe"],
+             "paper": av.PAPER[ablation].get(r["variant"]) if paper else None,
+             "paper_rule": r["all"].get(PAPER_RULE_KEY),
+             "depth_rmse_m": r["all"].get("depth_rmse"), "epe_px": r["all"].get("disp_mae"),
+             "bad3": None if r["all"].get("disp_lt3") is None else 1.0 - r["all"]["disp_lt3"],
+             "epe_by_condition": {c: v.get("disp_mae") for c, v in r["conditions"].items()},
+             "train_steps": r["train"].get("step"), "train_epe_px": r["train"].get("epe")} for r in results]
     run = {r["variant"] for r in results}
-    for name, values in (av.PAPER[ablation].items() if paper else ()):  # the paper's whole table
-        if name not in run:
-            rows.append({"variant": name, "changes": "not run here (a row of the paper's table)", "paper": values,
-                         "paper_rule": None, "depth_rmse_m": None, "epe_px": None, "bad3": None,
-                         "epe_by_condition": {}, "train_steps": None, "train_epe_px": None})
+    rows += [{"variant": name, "changes": "not run here (a row of the paper's table)", "paper": values,
+              "paper_rule": None, "depth_rmse_m": None, "epe_px": None, "bad3": None, "epe_by_condition": {},
+              "train_steps": None, "train_epe_px": None}
+             for name, values in (av.PAPER[ablation].items() if paper else ()) if name not in run]
     return rows
 
 

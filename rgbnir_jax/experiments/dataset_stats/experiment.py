@@ -64,11 +64,8 @@ def frame_record(group: h5py.Group) -> dict:
 
 
 def collect(root, *, progress: bool = True) -> dict:
-    """Per-frame records of every sequence under `root`: {"root", "sequences": {name: [record + frame_id]}}.
-
-    A sequence's name is its folder relative to `root` ("." for `root` itself).  Raises FileNotFoundError
-    naming `root` when it holds no HDF5 file.
-    """
+    """Per-frame records of every sequence under `root`: {"root", "sequences": {name: [record + frame_id]}}, a
+    sequence named by its folder relative to `root` ("." for `root`); FileNotFoundError when it holds no HDF5."""
     root = pathlib.Path(root)
     if not root.is_dir():
         raise FileNotFoundError(f"root: {root} is not a folder")
@@ -92,12 +89,9 @@ def _histogram(values: list[float], bins: int) -> dict:
 
 
 def summarise(collected: dict, *, bins: int = 20) -> dict:
-    """The Fig. 2(c) numbers from `collect`'s records (every value JSON-able).
-
-    Returns frames, frames_per_condition (CONDITIONS order, then others), frames_per_sequence, flagged
-    (reason -> frames), exposure / gain: per modality {frames, missing, min, max, mean, histogram (`bins`
-    bins)} or {frames: 0, missing} when no frame has it; lidar_points: the same for returns per frame.
-    """
+    """The Fig. 2(c) numbers from `collect`'s records, JSON-able: frames, frames_per_condition, frames_per_sequence,
+    flagged (reason -> frames), exposure / gain per modality and lidar_points: {frames, missing, min, max, mean,
+    histogram (`bins` bins)}, or {frames: 0, missing} where no frame has the field."""
     frames = [r for seq in collected["sequences"].values() for r in seq]
     present = {r["condition"] for r in frames}
     order = [c for c in CONDITIONS if c in present] + sorted(present - set(CONDITIONS))

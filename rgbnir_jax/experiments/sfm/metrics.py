@@ -33,12 +33,9 @@ ROW_KEYS = ("input", "images", "registered", "registered_fraction", "points", "m
 
 @dataclasses.dataclass
 class SparseModel:
-    """A sparse reconstruction as arrays.
-
-    image_names: the R registered images; centres: (R, 3) their camera centres in the model's frame;
-    points: (P, 3) 3-D points; colors: (P, 3) uint8; track_lengths: (P,) images observing each point;
-    errors: (P,) each point's mean reprojection error over its track (px).
-    """
+    """A sparse reconstruction: the R registered `image_names`, their (R, 3) camera `centres` (the model's frame),
+    (P, 3) `points` and uint8 `colors`, (P,) `track_lengths` (images per point) and `errors` (mean reprojection
+    error over the track, px)."""
 
     image_names: list
     centres: np.ndarray
@@ -110,11 +107,8 @@ def position_error_measurable(aligned: int, registered: int, n_images: int) -> b
 
 
 def summarize(name: str, model: SparseModel, n_images: int, true_centres: dict | None = None) -> dict:
-    """One table row (`ROW_KEYS`) for input `name` whose `n_images` images gave `model`.
-
-    true_centres: image name -> true camera centre (3,), or None (no truth: a capture); the position error
-    is the mean over the registered images that have one, when `position_error_measurable`.
-    """
+    """One table row (`ROW_KEYS`) for input `name` whose `n_images` images gave `model`; `true_centres` (image name
+    -> (3,) true centre, or None) gives the mean position error when `position_error_measurable`."""
     n_points, registered = int(model.points.shape[0]), len(model.image_names)
     row = {"input": name, "images": int(n_images), "registered": registered,
            "registered_fraction": registered / n_images if n_images else None, "points": n_points,
