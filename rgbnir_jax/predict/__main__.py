@@ -254,15 +254,10 @@ def unquoted_glob(argv: list[str]) -> str | None:
         flag, _, value = arg.partition("=")
         if flag not in IMAGE_FLAGS:
             continue
-        values = [value] if value else []
-        for token in argv[i + 1:]:
-            if token.startswith("-"):
-                break
-            values.append(token)
+        values = ([value] if value else []) + list(itertools.takewhile(lambda t: not t.startswith("-"), argv[i + 1:]))
         if len(values) > 1:
-            paths = [pathlib.Path(v) for v in values]
-            folders = {str(p.parent) for p in paths}
-            suffixes = {p.suffix for p in paths}
+            folders = {str(pathlib.Path(v).parent) for v in values}
+            suffixes = {pathlib.Path(v).suffix for v in values}
             pattern = (f"{folders.pop()}/*{suffixes.pop() if len(suffixes) == 1 else ''}" if len(folders) == 1
                        else "DIR/*.png")
             return (f"{flag} got {len(values)} files ({values[0]}, {values[1]}{', ...' if len(values) > 2 else ''}):"

@@ -42,8 +42,7 @@ class Pair:
 
 @dataclasses.dataclass
 class Entry:
-    """One input pair before it is read: `stem` (as `Pair.stem`), `inputs` (the fingerprint, module doc) and
-    `pair()`, which reads it once (`read()`, cached)."""
+    """One input pair before it is read: `stem`, `inputs` (the fingerprint) and `pair()`, which reads it once."""
 
     stem: str
     inputs: str
@@ -95,8 +94,8 @@ def expand(pattern: str | None, name: str) -> list[pathlib.Path]:
 
 
 def relative_names(paths: list[pathlib.Path]) -> list[str]:
-    """Each path relative to the paths' deepest common folder, without its suffix ('/'-separated): the
-    outputs mirror the inputs' subfolders, so `g/a/left.png` and `g/b/left.png` become `a/left`, `b/left`."""
+    """Each path relative to the paths' deepest common folder, without its suffix ('/'-separated): `g/a/left.png`
+    and `g/b/left.png` become `a/left`, `b/left`."""
     resolved = [p.resolve() for p in paths]
     root = pathlib.Path(os.path.commonpath([str(p.parent) for p in resolved])) if resolved else pathlib.Path()
     return [p.relative_to(root).with_suffix("").as_posix() for p in resolved]
