@@ -1,9 +1,7 @@
 """A digest of a checkpoint's tensors: stored by `save_variables`, checked on every load, and what `eval.py`
-records of each model (`MethodRunner.parameters`) to know that a rerun used the same weights.
-
-`tensor_digest(tensors)` is a SHA-256 over the tensors as the loaders read them back (sorted names, each
-name's dtype, shape and C-order bytes), so it is the same for an `.npz`, a `.safetensors` file and an orbax
-directory of one model, and any flipped byte in a stored array changes it.
+records of each model to know that a rerun used the same weights.  It is computed over the tensors as the
+loaders read them back, so it is the same for an `.npz`, a `.safetensors` file and an orbax directory of one
+model, and any flipped byte in a stored array changes it.
 """
 
 from __future__ import annotations

@@ -93,13 +93,9 @@ def _restore_raw(path: pathlib.Path) -> Any:
 
 
 def read_state_dict(source: str | os.PathLike | Mapping[str, Any]) -> dict[str, np.ndarray]:
-    """Tensors of a checkpoint under their reference names, as numpy arrays: every kind of source.
-
-    Accepts a mapping name -> array, an orbax checkpoint directory (as `save_variables` writes it; its flax
-    variables are renamed to the reference's keys), or a path to a `.pth`/`.pt` (PyTorch; a dict holding
-    `model_state_dict` or `state_dict` is unwrapped), `.npz` (keys may carry a `state_dict/` prefix, as the
-    parity fixtures do) or `.safetensors` file.  A checkpoint with a stored digest is checked against it.
-    """
+    """Tensors of a checkpoint under their reference names, as numpy arrays: from a mapping name -> array, an orbax
+    directory (its flax variables renamed), or a `.pth` / `.pt` (a `model_state_dict` / `state_dict` unwrapped),
+    `.npz` (keys may carry a `state_dict/` prefix) or `.safetensors` file; a stored digest is checked."""
     if isinstance(source, Mapping):
         return {k: np.asarray(v.detach().cpu().numpy() if hasattr(v, "detach") else v)
                 for k, v in _unwrap(source).items()}

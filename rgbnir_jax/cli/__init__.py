@@ -77,12 +77,10 @@ def error_line(error: BaseException) -> str:
 def run_command(prog: str, body: Callable[[], int], *, debug: bool,
                 interrupted: Callable[[], str] = lambda: "",
                 memory_hint: Callable[[], str] = lambda: "use smaller inputs") -> int:
-    """`body()`'s exit code; user errors and running out of memory as `prog: error: ...` (exit 2), Ctrl-C
-    as `prog: interrupted; <interrupted()>` (exit 130) and SIGTERM as `prog: terminated; <interrupted()>`
-    (exit 143), each on one line of stderr.  `memory_hint()` says what to lower.
-
-    A body that catches the interruption itself and returns keeps its own line when it returns 130 (the exit
-    code becomes 143 after a SIGTERM); one that returns anything else after a SIGTERM gets the line above."""
+    """`body()`'s exit code; user errors and running out of memory as `prog: error: ...` (exit 2, `memory_hint()`
+    saying what to lower), Ctrl-C as `prog: interrupted; <interrupted()>` (exit 130) and SIGTERM as `prog:
+    terminated; ...` (exit 143), each one line of stderr.  A body that catches the interruption and returns 130
+    keeps its own line (the exit code becomes 143 after a SIGTERM)."""
     received: list[int] = []
     try:
         with sigterm_raises_terminated(received):

@@ -78,9 +78,8 @@ class CheckedCache:
 
 
 def install() -> CheckedCache | None:
-    """Wrap the process's persistent compilation cache (JAX's configured folder, initialised now if not yet)
-    in a `CheckedCache`; the wrapper, or None when JAX has no file cache to wrap (off, or another jax whose
-    internals differ: then the cache is left as JAX made it)."""
+    """Wrap the process's persistent compilation cache (initialised now if not yet) in a `CheckedCache`; the
+    wrapper, or None when JAX has no file cache to wrap (off, or a jax whose internals differ)."""
     try:
         _jax_cache._initialize_cache()
         base = _jax_cache._cache
