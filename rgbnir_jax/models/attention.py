@@ -5,19 +5,15 @@ MS-CAM (Dai et al., "Attentional Feature Fusion", WACV 2021) gives a per-pixel, 
 global branch `G`, the same layers after global average pooling.  The fusions built on it, and the trivial ones
 the paper's ablation compares, are chosen by name through `make_fusion` (see `FUSIONS`).
 
-Batch statistics.  Every batch norm here is the release's `BatchNorm2d(track_running_stats=False)`: it keeps
-no running statistics and always normalises with the statistics of the tensor it is given, at inference too.
-`stats="batch"` (the default, needed for parity) pools them over the whole batch, so the output for one image
-depends on the other images of the batch: fusing images one at a time or in a batch gives different results,
-and the global branch's normalisation (over one pooled vector per image) sees only the batch's spread.
-`stats="sample"` pools them per sample instead, which makes each sample's output independent of the rest of the
-batch; for `views=2` (the stereo model, whose batch is `[left_0..left_{N-1}, right_0..right_{N-1}]`) a sample
-is one stereo pair, so for N = 1 both modes agree exactly.  With `views=1` and `stats="sample"` the global
-branch normalises a single value per channel, so it reduces to its batch-norm bias (the value the release
-would give for a batch of one, which PyTorch itself refuses to compute).  `stats="device"` pools them per
-device of a data-parallel run (the release's DistributedDataParallel without SyncBatchNorm: each GPU normalises
-its own share of the batch): each view block's samples are split into `jax.device_count()` equal consecutive
-groups, the shares the trainer's batch sharding gives the devices; on one device it is "batch".
+Batch statistics.  Every batch norm here is the release's `BatchNorm2d(track_running_stats=False)`: it always
+normalises with the statistics of the tensor it is given, at inference too.  `stats="batch"` (the default,
+needed for parity) pools them over the whole batch, so one image's output depends on the others in it.
+`stats="sample"` pools them per sample (for `views=2`, the stereo model's `[left_0..left_{N-1},
+right_0..right_{N-1}]`, a sample is one pair, so for N = 1 both modes agree); with `views=1` the global branch
+then normalises one value per channel and reduces to its bias (what the release would give for a batch of one,
+which PyTorch refuses to compute).  `stats="device"` pools them per device of a data-parallel run (the
+release's DistributedDataParallel without SyncBatchNorm): each view block split into `jax.device_count()`
+consecutive groups, the trainer's shards; on one device it is "batch".
 """
 
 from __future__ import annotations

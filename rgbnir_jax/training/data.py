@@ -7,10 +7,9 @@ Synthetic frames rendered on the fly (SceneFlow folders, procedural scenes) foll
 set of `data.renders_per_frame` renders.  A pass (epoch) is counted in the items of the source read: the
 pipeline hands its pass to `ScheduledSource`, which hands each sub-source the pass over that sub-source.
 
-Every source follows `open_dataset`'s item contract, whose `lidar` field (set by the reader for frames
-supervised by their LiDAR points, or for every frame by a folder source with `lidar=True`) the pipeline keeps
-and the step reads to choose the LiDAR loss for those rows; frames with BPNet pseudo ground truth
-(`supervision="pseudo"`) come with `lidar=False` and a dense, masked `disparity` for the sequence loss.
+Every source follows `open_dataset`'s item contract; its `lidar` field (the reader's, or every frame's with a
+folder source's `lidar=True`) chooses the LiDAR loss for that row; BPNet pseudo ground truth
+(`supervision="pseudo"`) comes as a dense, masked `disparity` with `lidar=False`.
 """
 
 from __future__ import annotations
