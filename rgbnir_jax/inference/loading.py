@@ -28,7 +28,6 @@ from rgbnir_jax.contract import parse_compute_dtype
 from rgbnir_jax.inference.models import FeatureFusionModel, ImageFusionModel, RandomWeightsWarning, StereoModel
 from rgbnir_jax.inference.programs import check_config
 from rgbnir_jax.models.config import FeatureFusionConfig, HSVNetConfig, RAFTStereoConfig
-from rgbnir_jax.models.init import declared_shapes as module_shapes
 from rgbnir_jax.models.init import fresh_variables, unboxed_shapes
 from rgbnir_jax.inference.registry import model_kind
 from rgbnir_jax.ops import XLA
@@ -49,7 +48,8 @@ def declared_shapes(kind: str, config: Any) -> Any:
     rgb = jax.ShapeDtypeStruct((1, size, size, 3), jnp.float32)  # shapes only: eval_shape computes nothing
     nir = jax.ShapeDtypeStruct((1, size, size, 1), jnp.float32)
     images = {"raft_stereo": (rgb, rgb), "feature_fusion": (rgb, rgb, nir, nir), "image_fusion": (rgb, nir)}
-    return module_shapes(model_kind(kind).module_with(config, XLA), *images[kind])
+    key = jax.ShapeDtypeStruct((2,), jnp.uint32)  # a key's shape: a concrete key would be a program to run
+    return jax.eval_shape(model_kind(kind).module_with(config, XLA).init, key, *images[kind])
 
 
 def variable_shapes(kind: str, config: Any) -> Any:
@@ -190,8 +190,11 @@ def hsvnet_from_raft_stereo(state: Mapping[str, Any], seed: int = 0,
     return jax.tree_util.tree_unflatten(treedef, out), copied
 
 
-def load_variables(kind: str, source: Source, config: Any = None, *, seed: int = 0) -> tuple[Any, Any]:
-    """`(config, variables)` of a model `kind` from any source (see the module doc); the one dispatch."""
+def read_source(kind: str, source: Source, config: Any = None) -> tuple[Any, dict | None]:
+    """`(config, state)` of a model `kind`: the source's tensors as read (None for no source; a stored digest
+    checked) and the architecture (`config`, else the one a saved file records, else guessed from the
+    tensors, else the default), checked against `kind`.  Nothing is traced: the tensors are not yet matched
+    with the model's variables (`load_variables` does that)."""
     guess = {"raft_stereo": guess_stereo_config, "feature_fusion": guess_feature_fusion_config,
              "image_fusion": guess_image_fusion_config}[kind]
     state = None if source is None else read_state_dict(source)
@@ -209,7 +212,12 @@ def load_variables(kind: str, source: Source, config: Any = None, *, seed: int =
         config = guess(state)
     elif config is None:
         config = model_kind(kind).config_type()
-    check_config(kind, config)
+    return check_config(kind, config), state
+
+
+def load_variables(kind: str, source: Source, config: Any = None, *, seed: int = 0) -> tuple[Any, Any]:
+    """`(config, variables)` of a model `kind` from any source (see the module doc); the one dispatch."""
+    config, state = read_source(kind, source, config)
     shapes = declared_shapes(kind, config)
     if state is None:
         warnings.warn(f"{kind} model with random weights (source=None, seed={seed}): its outputs mean "
