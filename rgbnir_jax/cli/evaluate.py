@@ -141,8 +141,10 @@ def _evaluate(args) -> int:
                     "feature_fusion": args.feature_fusion}
         found, reasons = checkpoints.resolve_checkpoints(args.checkpoints, explicit, demo=not args.no_demo)
         needed = set().union(*(m.needs for m in methods)) if methods else set()
-        models, load_reasons = checkpoints.load_models(found, needed)
-        reasons.update(load_reasons)
+        # the first method that can run gets its weights now, the others (files `model.save` wrote) are read
+        # and checked now and built when their first method runs: the first result comes sooner
+        first = next((m.needs for m in methods if not m.unavailable and m.needs <= set(found)), set())
+        models = checkpoints.open_models(found, needed, first)
         max_depth_m = parse_max_depth(args.max_depth)
         runner = MethodRunner(models, raft_iters=args.iters, feature_fusion_iters=args.feature_fusion_iters,
                               max_disparity=args.max_disparity, learned_fusion=args.learned_fusion)

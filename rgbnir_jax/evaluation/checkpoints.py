@@ -13,6 +13,11 @@ labelled), else it is skipped with the reason:
 
 Released names: `raftstereo-middlebury.pth` (preferred among `raftstereo-*`), `model_image_fusion.pth`,
 `model_feature_fusion.pth` (reference notes, sections 1 and 2).  `.pth` files need the `torch` extra.
+
+`load_models` loads every model before the evaluation starts; `open_models` (what `eval.py` uses) loads
+those of the first method, and reads and checks the files `model.save` wrote for the others (the demo
+weights among them) without building them: their variables, a shape trace of the network each, are made
+when their first method runs (`PendingModel`), so that the first result does not wait for them.
 """
 
 from __future__ import annotations
@@ -21,8 +26,12 @@ import functools
 import pathlib
 from typing import Any, Callable
 
-from rgbnir_jax.checkpoint import read_metadata
+import numpy as np
+
+from rgbnir_jax.checkpoint import read_metadata, tensor_digest
 from rgbnir_jax.inference import DEMO_WEIGHTS, load_feature_fusion_model, load_image_fusion_model, load_stereo_model
+from rgbnir_jax.inference.loading import read_source
+from rgbnir_jax.inference.programs import resolved_kernels
 
 DEFAULT_CHECKPOINT_DIR = pathlib.Path("checkpoints")
 SUFFIXES = (".pth", ".pt", ".npz", ".safetensors", "")  # "" = an orbax checkpoint directory
@@ -128,6 +137,14 @@ def _loaders() -> dict[str, Callable]:
     return {"raft": load_stereo_model, "image_fusion": fuse_aligned, "feature_fusion": load_feature_fusion_model}
 
 
+LOAD_ERRORS = (ValueError, OSError, ImportError, KeyError, TypeError)
+
+
+def _load_error(model: str, path, err: BaseException) -> ValueError:
+    text = " ".join(str(err.args[0] if isinstance(err, KeyError) and err.args else err).split())
+    return ValueError(f"{FLAGS[model]}: could not load {path}: {text}")
+
+
 def load_models(paths: dict[str, pathlib.Path], needed: set[str]) -> tuple[dict[str, Any], dict[str, str]]:
     """Load the `needed` models found in `paths`: ({model: object}, {}) (the second for compatibility).
 
@@ -141,7 +158,70 @@ def load_models(paths: dict[str, pathlib.Path], needed: set[str]) -> tuple[dict[
             continue
         try:
             models[model] = loaders[model](str(paths[model]))
-        except (ValueError, OSError, ImportError, KeyError, TypeError) as err:
-            text = " ".join(str(err.args[0] if isinstance(err, KeyError) and err.args else err).split())
-            raise ValueError(f"{FLAGS[model]}: could not load {paths[model]}: {text}") from err
+        except LOAD_ERRORS as err:
+            raise _load_error(model, paths[model], err) from err
     return models, {}
+
+
+class PendingModel:
+    """A model whose checkpoint has been read and checked but whose variables are built at its first use.
+
+    Made by `open_models` for a file `model.save` wrote for this model (its metadata names the model and
+    the tensors' digest, checked on reading): everything but matching the tensors to the model's variables
+    (a shape trace of the network) is done when it is made, so that `config`, `compute_dtype`, `kernels` and
+    `weights_digest` (the digest `MethodRunner.model_identity` records) are known before it loads.  `load()`
+    returns the model object (`load_models`' loader, once); a failure is a ValueError naming the flag and the
+    file, as in `load_models`.
+    """
+
+    def __init__(self, name: str, path: pathlib.Path, config: Any, weights_digest: str):
+        self.name, self.path, self.config, self.weights_digest = name, path, config, weights_digest
+        self.kernels = resolved_kernels("auto", "float32")  # what `_loaders()` builds the model with
+        self.compute_dtype = self.kernels.dtype.name
+        self._model = None
+
+    def load(self) -> Any:
+        if self._model is None:
+            try:
+                self._model = _loaders()[self.name](str(self.path))
+            except LOAD_ERRORS as err:
+                raise _load_error(self.name, self.path, err) from err
+        return self._model
+
+
+def _widened(value: np.ndarray) -> np.ndarray:
+    """A stored tensor as the loaded variable holds it (`checkpoint.to_flax_array`: float16 and float64 as
+    float32; the kernels' layout change is undone by `variables_to_state_dict`)."""
+    return value.astype(np.float32) if value.dtype in (np.float16, np.float64) else value
+
+
+def _pending(model: str, path: pathlib.Path) -> PendingModel | None:
+    """`path` read and checked as `PendingModel` describes, or None where it is not a file `model.save` wrote
+    for `model` (other files are loaded by `load_models`).  Its tensors are exactly the saved model's
+    `variables_to_state_dict`, so their digest, widened to float32, is the loaded model's."""
+    kind = DEMO_KINDS[model]
+    if read_metadata(path).get("kind") != kind:
+        return None
+    config, state = read_source(kind, str(path))
+    return PendingModel(model, path, config, tensor_digest({k: _widened(v) for k, v in state.items()}))
+
+
+def open_models(paths: dict[str, pathlib.Path], needed: set[str], first: set[str]) -> dict[str, Any]:
+    """The `needed` models found in `paths`: those in `first` loaded (`load_models`), the others loaded now
+    too unless they come from a file `model.save` wrote (the demo weights, extracted training weights),
+    which become `PendingModel`s, read and checked here and built at their first use.  Errors as in
+    `load_models`, one line naming the flag and the file, for every file read here."""
+    models: dict[str, Any] = {}
+    eager = set(first)
+    for model in sorted(needed - eager):
+        if model not in paths:
+            continue
+        try:
+            pending = _pending(model, paths[model])
+        except LOAD_ERRORS as err:
+            raise _load_error(model, paths[model], err) from err
+        if pending is None:
+            eager.add(model)
+        else:
+            models[model] = pending
+    return {**load_models(paths, eager & needed)[0], **models}

@@ -58,6 +58,11 @@ MATCHER_SOURCES = {
 LEARNED_FUSION_MODES = ("pair", "view")
 
 
+class WeightsError(ValueError):
+    """A model's weights did not load when its first method ran: the evaluation ends (the runner records
+    other errors as one method's and goes on)."""
+
+
 @dataclasses.dataclass(frozen=True)
 class Method:
     """One row of the tables: `name` (command-line id), `label` (table text), `matcher`, `input`, `needs`
@@ -181,7 +186,9 @@ class MethodRunner:
 
     Args:
       models: {"raft": StereoModel, "image_fusion": ImageFusionModel, "feature_fusion": FeatureFusionModel};
-        absent or None entries make the methods needing them unavailable.
+        absent or None entries make the methods needing them unavailable.  An entry may also be a model that
+        loads at its first use (an object with `load()`, `config`, `compute_dtype`, `kernels` and
+        `weights_digest`: `checkpoints.PendingModel`); a failure to load raises `WeightsError`.
       raft_iters, feature_fusion_iters: GRU iterations (None: each model's default).
       max_disparity: SGBM's search range in px (None: `default_max_disparity(width)`).
       learned_fusion: "pair" (default, the release's way: left and right fused in one batch of 2, so its batch
@@ -213,10 +220,12 @@ class MethodRunner:
         if model is None:
             return {}
         if name not in self._identities:
-            variables = getattr(model, "variables", None)
+            pending = hasattr(model, "load")
+            variables = None if pending else getattr(model, "variables", None)
             config = getattr(model, "config", None)
+            digest = tensor_digest(variables_to_state_dict(variables)) if variables is not None else None
             self._identities[name] = {
-                "weights": tensor_digest(variables_to_state_dict(variables)) if variables is not None else None,
+                "weights": model.weights_digest if pending else digest,
                 "dtype": getattr(model, "compute_dtype", None) or None,  # resolved when the model was made
                 "kernels": getattr(getattr(model, "kernels", None), "name", None),
                 "config": repr(config) if config is not None else None}
@@ -239,6 +248,16 @@ class MethodRunner:
         for name in sorted(method.needs):
             out[name] = self.model_identity(name)
         return out
+
+    def model(self, name: str) -> Any:
+        """The loaded model `name`, loading it now if it loads at its first use (`WeightsError` if it fails)."""
+        model = self.models[name]
+        if hasattr(model, "load"):
+            try:
+                self.models[name] = model = model.load()
+            except ValueError as err:
+                raise WeightsError(str(err)) from err
+        return model
 
     def source(self, method: Method) -> str:
         """`method.source` with this runner's variant (the learned fusion's batching)."""
@@ -267,7 +286,7 @@ class MethodRunner:
         elif name == "learned":
             if "image_fusion" not in self.models:
                 raise ValueError("input 'learned' needs the image-fusion model, which is not loaded")
-            fuse = self.models["image_fusion"].fuse
+            fuse = self.model("image_fusion").fuse
             if self.learned_fusion == "pair":  # one batch [left, right], as the release fuses a stereo pair
                 pair = np.asarray(fuse(rgb_views, nir_views))
             else:
@@ -290,13 +309,13 @@ class MethodRunner:
         if missing:
             raise ValueError(f"method {method.name} needs {', '.join(missing)} weights, not loaded")
         if method.matcher == "feature-fusion":
-            out = self.models["feature_fusion"].disparity(
+            out = self.model("feature_fusion").disparity(
                 *(np.asarray(frame[k]) for k in ("rgb_left", "rgb_right", "nir_left", "nir_right")),
                 iters=self.feature_fusion_iters)
             return np.asarray(out)[0].astype(np.float32), {}
         left, right = self.input_pair(frame, method.input, cache)
         if method.matcher == "raft":
-            out = self.models["raft"].disparity(left, right, iters=self.raft_iters)
+            out = self.model("raft").disparity(left, right, iters=self.raft_iters)
             return np.asarray(out)[0].astype(np.float32), {}
         max_disp = self.max_disparity or sgbm_range(frame, left.shape[1])
         disp, density = sgbm_disparity(left, right, max_disp)

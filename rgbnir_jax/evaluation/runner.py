@@ -28,7 +28,7 @@ from tqdm import tqdm
 from rgbnir_jax.out_of_memory import is_out_of_memory
 
 from . import metrics
-from .methods import Method, MethodRunner
+from .methods import Method, MethodRunner, WeightsError
 from .records import FRAMES_FILE, RecordsError, append_record, read_records
 from .resume import FIGDATA, start_run
 from .scoring import bad_frame_record, condition_of, method_error_record, result_record
@@ -127,8 +127,8 @@ def evaluate(dataset, runner: MethodRunner, methods: list[Method], out, *, ident
                 try:
                     pred, extra = runner.disparity(method, frame, cache)
                 except Exception as err:  # noqa: BLE001 -- one failing method must not end the evaluation
-                    if is_out_of_memory(err):  # ... but running out of memory ends it: every method would
-                        raise
+                    if is_out_of_memory(err) or isinstance(err, WeightsError):  # ... but running out of memory
+                        raise  # ends it (every method would), and so do weights that do not load
                     append_record(f, method_error_record(frame, index, method.name, err, fingerprint))
                     continue
                 record = result_record(frame, index, method.name, pred, extra, time.perf_counter() - start,
