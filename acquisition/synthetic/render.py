@@ -36,6 +36,13 @@ ALBEDO_MODES = ("material", "image")
 _material_albedo = jax.jit(material_albedo, static_argnames=("table_weight", "table_size"))
 
 
+@jax.jit
+def _split_key(key: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """The lighting draw's key and the noise's: one program (an eager split and unpacking are two)."""
+    k_light, k_noise = jax.random.split(key)
+    return k_light, k_noise
+
+
 def point_map(depth: jnp.ndarray, K: jnp.ndarray, origin: jnp.ndarray) -> jnp.ndarray:
     """(H, W, 3) world points of a depth map (H, W) seen by a camera with intrinsics K at `origin` (3,)."""
     h, w = depth.shape
@@ -262,7 +269,7 @@ def render_stereo(key: jax.Array, scene: dict, lighting: str | LightingParams = 
     if exposure not in EXPOSURE_MODES:
         raise ValueError(f"exposure must be one of {EXPOSURE_MODES}, got {exposure!r}")
     prepared = prepare_scene(scene, albedo=albedo)
-    k_light, k_noise = jax.random.split(key)
+    k_light, k_noise = _split_key(key)
     if isinstance(lighting, str):
         depth_scale = float(np.median(prepared["depth"][0]))
         params = sample_lighting(k_light, lighting, depth_scale, noise=noise, baseline=prepared["baseline"],

@@ -93,13 +93,18 @@ class ProceduralSequence:
                                        scene_index))
 
 
+@jax.jit
+def _frame_key(seed, scene_index, condition_index) -> jax.Array:
+    """The key frame (scene, condition) is rendered with: one small program, not one per random-number step."""
+    return jax.random.fold_in(jax.random.fold_in(jax.random.key(seed), scene_index), condition_index)
+
+
 @functools.lru_cache(maxsize=16)
 def _rendered(seed: int, size: tuple[int, int], geometry: str, lidar_points: int, condition: str,
               scene_index: int) -> dict:
     """One frame of the sequence (`ProceduralSequence.__getitem__`'s item), rendered."""
     scene = _scene(seed * 1000 + scene_index, *size, geometry)
-    key = jax.random.fold_in(jax.random.fold_in(jax.random.key(seed), scene_index), CONDITIONS.index(condition))
-    views = render_stereo(key, scene, condition)
+    views = render_stereo(_frame_key(seed, scene_index, CONDITIONS.index(condition)), scene, condition)
     K = np.asarray(scene["K"], np.float64)
     disparity = np.asarray(scene["disparity_left"], np.float32)
     rng = np.random.default_rng([seed, scene_index])
