@@ -1,11 +1,7 @@
-"""PyTorch state dicts <-> flax variables by name.
-
-The models name their flax modules after the reference's module paths, so a variable at
-`('params', 'fnet', 'layer1.0', 'conv1', 'kernel')` is the tensor `fnet.layer1.0.conv1.weight`.  The leaf
-names map as below; conv kernels go from OIHW to HWIO.  Every tensor of the checkpoint must be used,
-be a known alias of a used one (the reference registers `norm3` a second time as `downsample.1`), be a
-`num_batches_tracked` counter, or sit under a prefix the configuration does not use; anything else, and
-anything missing or of the wrong shape, raises `CheckpointMismatchError` listing the keys.
+"""PyTorch state dicts <-> flax variables by name: the variable `('params', 'fnet', 'layer1.0', 'conv1', 'kernel')`
+is the tensor `fnet.layer1.0.conv1.weight` (leaf names by `LEAF_TO_TORCH`; conv kernels OIHW <-> HWIO).  Every
+tensor of a checkpoint must be used, be the reference's alias of a used one (`downsample.1` for `norm3`), be a
+`num_batches_tracked` counter, or sit under a prefix the configuration does not use.
 """
 
 from __future__ import annotations

@@ -68,15 +68,9 @@ def _written_by_save(folder: pathlib.Path, meta: dict) -> bool:
     """Every entry of an orbax folder is one the save wrote (listed in its metadata, or orbax's own names for
     folders saved before the list was kept): a file a user added there makes it not replaceable."""
     listed = meta.get("files")
-    for entry in folder.iterdir():
-        if entry.name == META_FILE:
-            continue
-        if listed is not None:
-            if entry.name not in listed:
-                return False
-        elif not (entry.name.startswith(("_", "ocdbt.")) or entry.name in ORBAX_ENTRIES):
-            return False
-    return True
+    own = (lambda name: name in listed) if listed is not None else \
+        (lambda name: name.startswith(("_", "ocdbt.")) or name in ORBAX_ENTRIES)
+    return all(entry.name == META_FILE or own(entry.name) for entry in folder.iterdir())
 
 
 def is_own_output(path: pathlib.Path) -> bool:
