@@ -47,9 +47,8 @@ def stopped_how(stop: BaseException) -> str:
 
 @contextlib.contextmanager
 def sigterm_raises_terminated(received: list[int]) -> Iterator[None]:
-    """Inside the block, the first SIGTERM raises `Terminated` in the main thread and is appended to
-    `received`; later ones are ignored, so the cleanup it starts runs to its end.  The previous handler is
-    back afterwards.  Outside the main thread (where Python runs no signal handler) nothing changes."""
+    """Inside the block, the first SIGTERM raises `Terminated` in the main thread and is appended to `received`;
+    later ones are ignored, so the cleanup it starts runs to its end.  Outside the main thread nothing changes."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return

@@ -29,18 +29,11 @@ def hsv_blend(rgb, nir, weights):
 
 def image_fusion_forward(model: HSVNet, variables, rgb, nir, *, border: str = "release",
                          release_crop: bool = True):
-    """The whole fusion as one program: pad, weights, HSV blend, NIR-guided filter, crop.
-
-    Args:
-      model, variables: the network and `{'params', 'batch_stats'}`.
-      rgb: (N, H, W, 3), nir: (N, H, W, 1), float32 0..255, any size.
-      border: the guided filter's border handling, "release" (parity) or "normalized".
-      release_crop: crop the top-left H x W of the padded result like the release (the default, for
-        parity; it shifts the image by the top/left padding when H or W is not a multiple of 32); False
-        takes the centred crop that undoes the padding and keeps the result aligned with the inputs.
-    Returns:
-      (N, H, W, 3) float32 in 0..255.
-    """
+    """The whole fusion as one program (pad, weights, HSV blend, NIR-guided filter, crop): rgb (N, H, W, 3) and
+    nir (N, H, W, 1), float32 0..255, any size, to (N, H, W, 3) float32 on 0..255.  `border`: the guided
+    filter's ("release" for parity, or "normalized"); `release_crop`: the release's top-left H x W crop of the
+    padded result (parity; it shifts the image by the top/left padding when H or W is not a multiple of 32),
+    else the centred crop that keeps the result aligned with the inputs."""
     n, h, w = rgb.shape[:3]
     padded, pads = pad_images(jnp.concatenate([rgb, jnp.repeat(nir, 3, axis=-1)], 0), PAD_DIVISOR)
     prgb, pnir = padded[:n], padded[n:, ..., :1]

@@ -29,10 +29,8 @@ _NAMES = {"raft_stereo": "RAFT-Stereo", "feature_fusion": "feature-fusion", "ima
 
 
 def demo_weights_warning(method: str, demo: dict[str, str]) -> str:
-    """One line for `--method method` running demo weights, `demo` = {flag: path} of those used ("" if none).
-
-    It names the weights, what they were trained on (the frame size of their training record), that they
-    are not the paper's, and the two ways out: released weights by flag, or `--method sgbm`."""
+    """One line for `--method method` running demo weights (`demo`: {flag: path} of those used; "" if none): what
+    they were trained on, that they are not the paper's, and the ways out (released weights, `--method sgbm`)."""
     demo = {flag: path for flag, path in demo.items() if path and is_demo(path)}
     if not demo:
         return ""

@@ -64,14 +64,11 @@ def build_parser() -> argparse.ArgumentParser:
 def _settings(args) -> dict:
     fill = QUICK if args.quick else DEFAULTS
     out = {k: getattr(args, k) if getattr(args, k) is not None else fill.get(k, DEFAULTS[k]) for k in DEFAULTS}
-    out["conditions"] = [c for c in out["conditions"].split(",") if c]
-    out["inputs"] = [i for i in out["inputs"].split(",") if i]
-    bad = [c for c in out["conditions"] if c not in CONDITIONS]
-    if bad:
-        raise ValueError(f"--conditions must be among {CONDITIONS}, got {bad}")
-    bad = [i for i in out["inputs"] if i not in inputs.INPUTS]
-    if bad:
-        raise ValueError(f"--inputs must be among {inputs.INPUTS}, got {bad}")
+    for key, known in (("conditions", CONDITIONS), ("inputs", inputs.INPUTS)):
+        out[key] = [v for v in out[key].split(",") if v]
+        bad = [v for v in out[key] if v not in known]
+        if bad:
+            raise ValueError(f"--{key} must be among {known}, got {bad}")
     for key in ("views", "height", "width"):
         if out[key] < (3 if key == "views" else 32):
             raise ValueError(f"--{key} is too small: {out[key]}")
