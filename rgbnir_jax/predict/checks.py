@@ -69,9 +69,8 @@ def _grey(image: np.ndarray) -> np.ndarray:
 
 
 def _signed_matches(reference: np.ndarray, other: np.ndarray) -> tuple[int, int, int]:
-    """(pixels matched at d < -1, at d > 1, pixels searched) by SGBM over d in [-D, D) on (H, W) uint8 views
-    (D: a fifth of the width rounded up to 16, at most a third; the columns whose search leaves the image and
-    the matches at the range's ends left out)."""
+    """(pixels matched at d < -1, at d > 1, pixels searched) by SGBM over d in [-D, D) on (H, W) uint8 views (D
+    a fifth of the width in steps of 16, at most a third; border columns and range-end matches left out)."""
     h, w = reference.shape
     d = 16 * max(1, min(int(np.ceil(w / 5 / 16)), (w // 3) // 16))
     block = 5

@@ -206,14 +206,9 @@ def count(args) -> int | None:
             raise ValueError(f"--sequence: no such folder: {args.sequence}")
         return len(open_dataset(args.sequence))
     paths = expand(args.left, "--left")
-    if paths and paths[0].suffix.lower() in VIDEO_SUFFIXES:
-        return video_length(paths[0])
-    return len(paths)
-
-
-def video_length(path: pathlib.Path) -> int | None:
-    """The frame count a video's container declares (for the progress bar), None when it declares none."""
-    capture = cv2.VideoCapture(str(path))
+    if not paths or paths[0].suffix.lower() not in VIDEO_SUFFIXES:
+        return len(paths)
+    capture = cv2.VideoCapture(str(paths[0]))  # a video: the frame count its container declares, if any
     try:
         frames = int(capture.get(cv2.CAP_PROP_FRAME_COUNT)) if capture.isOpened() else 0
     finally:
