@@ -35,7 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from rgbnir_jax.contract import check_positive_int
+from rgbnir_jax.contract import check_choice, check_positive_int, check_unit_interval
 from rgbnir_jax.fusion._classical_io import restore, rgb_nir_inputs
 
 WINDOW = 5  # CPF line 55: N = 5, the local-contrast window
@@ -117,15 +117,12 @@ def adaptive_fusion(rgb, nir, *, add_to: str = "rgb", gain: float = GAIN, alpha:
     fused image in rgb's shape ((H, W, 3) or (N, H, W, 3); nir (H, W[, 1]) or (N, H, W[, 1]); 0..255), float32
     on 0..255, saturated (round it for the code's uint8 output).  `add_to`: "rgb" (the authors' code) or
     "luminance" (the supplement's variant); gain, alpha, window, kernel_size, sigma: the code's constants."""
-    if add_to not in ADD_TO:
-        raise ValueError(f"add_to must be one of {ADD_TO}, got {add_to!r}")
+    add_to, alpha = check_choice(add_to, "add_to", ADD_TO), check_unit_interval(alpha, "alpha")
     window, kernel_size = check_positive_int(window, "window"), check_positive_int(kernel_size, "kernel_size")
     if window % 2 == 0 or kernel_size % 2 == 0:
         raise ValueError(f"window and kernel_size must be odd, got {window} and {kernel_size}")
     if not (isinstance(sigma, (int, float)) and sigma > 0):
         raise ValueError(f"sigma must be a positive number, got {sigma!r}")
-    if not (isinstance(alpha, (int, float)) and 0.0 <= alpha <= 1.0):
-        raise ValueError(f"alpha must be a number in [0, 1], got {alpha!r}")
     if not isinstance(gain, (int, float)):
         raise ValueError(f"gain must be a number, got {gain!r}")
     rgb, nir, single = rgb_nir_inputs(rgb, nir)

@@ -44,12 +44,9 @@ def rgb_to_hsv(rgb):
 
 
 def hsv_to_rgb(hsv):
-    """(..., 3) HSV (H degrees, S in [0, 1], V any scale) -> (..., 3) RGB on V's scale.
-
-    Standard sector formula: C = V S, X = C (1 - |(H / 60) mod 2 - 1|), m = V - C.  As in the release, a hue
-    outside [0, 360) falls in no sector and gives (m, m, m).  V may exceed its usual range (the image fusion's
-    blended V does); the formula is linear in V.
-    """
+    """(..., 3) HSV (H degrees, S in [0, 1], V any scale, linear in it) -> (..., 3) RGB on V's scale, by the sector
+    formula C = V S, X = C (1 - |(H / 60) mod 2 - 1|), m = V - C; as in the release, a hue outside [0, 360) falls
+    in no sector and gives (m, m, m)."""
     hsv = jnp.asarray(hsv)
     h, s, v = hsv[..., 0], hsv[..., 1], hsv[..., 2]
     c = v * s

@@ -29,12 +29,8 @@ def box_sum(x, radius: int):
 
 
 def guided_filter(guide, src, radius: int = 5, eps: float = 1e-6, *, border: str = "release", clip: bool = True):
-    """Filter `src` (N,H,W,C) guided by `guide` (N,H,W,1) (both typically in 0..1) -> (N,H,W,C) float32.
-
-    `radius` in pixels (the image fusion uses 5), `eps` the regulariser on the guide's variance (1e-6 there,
-    on the 0..1 scale).  `clip` clamps the result to [0, 1] as the release does.  See the module doc for
-    `border`.
-    """
+    """Filter `src` (N,H,W,C) guided by `guide` (N,H,W,1) (both typically in 0..1) -> (N,H,W,C) float32: `radius`
+    in pixels, `eps` the regulariser on the guide's variance, `clip` to [0, 1] as the release does."""
     if border not in BORDERS:
         raise ValueError(f"border must be one of {BORDERS}, got {border!r}")
     guide = jnp.asarray(guide, jnp.float32)
