@@ -1,9 +1,7 @@
-"""Where checkpoints come from: `.pth` (PyTorch), `.npz`, `.safetensors`, mappings, orbax directories.
-
-Reading a file that is not what its name says (truncated, flipped bytes, an orbax folder missing a file, a
-training workdir instead of a model) raises `UnreadableCheckpointError`, a ValueError naming the path and
-what is wrong on one line; a checkpoint `save_variables` wrote is checked against its stored digest
-(`CheckpointCorruptError`).  Saving lives in `saving.py`.
+"""Where checkpoints come from: `.pth` (PyTorch), `.npz`, `.safetensors`, mappings, orbax directories.  A file
+that is not what its name says (truncated, flipped bytes, a missing shard, a training workdir) raises
+`UnreadableCheckpointError`, one line naming the path and the problem; a stored digest is checked
+(`CheckpointCorruptError`).
 """
 
 from __future__ import annotations

@@ -59,12 +59,8 @@ def _data_yaml(folder: pathlib.Path) -> str:
 
 
 class FusedExporter:
-    """Writes the fused views of each frame it is called on (see module doc).
-
-    Args:
-      root: the export folder.  runner: computes the fused images (its per-frame cache is reused).
-      fusions: the fused inputs to write (default: every one the runner can compute).
-    """
+    """Writes the fused views of each frame it is called on into `root` (module doc): `fusions` (default every one
+    `runner` can compute), computed by `runner` with its per-frame cache."""
 
     def __init__(self, root, runner: MethodRunner, fusions=None):
         self.root = pathlib.Path(root)

@@ -1,9 +1,6 @@
-"""`frames.jsonl`, the evaluation's per-frame records: read, appended one at a time, and the records of
-frames whose inputs changed taken out.
-
-One JSON record per line, flushed and synced after each, so an interrupted evaluation loses at most the method
-it was running.  Every record has `kind` and `index` (the frame's position in the dataset) and, where the
-dataset's files are known, `inputs`: the frame's fingerprint (`frames.frame_fingerprints`) when it was read.
+"""`frames.jsonl`, the evaluation's per-frame records: read, appended one at a time (synced after each), and
+the records of frames whose inputs changed taken out.  Every record has `kind`, `index` (the frame's position
+in the dataset) and, where the dataset's files are known, `inputs` (`frames.frame_fingerprints`).
 """
 
 from __future__ import annotations
@@ -77,9 +74,7 @@ def changed_frames(records: list[dict], fingerprints: list[str | None] | None) -
 
 
 def drop_frames(path, records: list[dict], indices: set[int]) -> list[dict]:
-    """Rewrite the records file `path` without the records of frames `indices`; returns the records kept.
-
-    The new file is written beside it and renamed over it, so a kill leaves either the old or the new one."""
+    """Rewrite the records file `path` (atomically) without the records of frames `indices`; returns those kept."""
     path = pathlib.Path(path)
     kept = [r for r in records if r["index"] not in indices]
     write_atomically(path, "".join(json.dumps(r) + "\n" for r in kept), temp=path.with_name(path.name + ".tmp"))

@@ -1,7 +1,6 @@
-"""The evaluation's resume bookkeeping: whether `out` holds the same run (`run.json`), which earlier records
-still stand (those of frames whose files changed are taken out), and what is left to compute (`Progress`).
-
-The files and the rule are `runner.py`'s (module doc there); this module only reads and checks them.
+"""The evaluation's resume bookkeeping (the files are `runner.py`'s): whether `out` holds the same run
+(`run.json`), which earlier records still stand (those of changed frames are taken out), and what is left to
+compute (`Progress`).
 """
 
 from __future__ import annotations

@@ -1,9 +1,6 @@
 """One COLMAP structure-from-motion run through `pycolmap` (the `sfm` extra): SIFT, exhaustive matching, the
-incremental mapper, all on the CPU inside the package.
-
-The images share one PINHOLE camera with the given intrinsics, held fixed in bundle adjustment (the rig is
-calibrated and its images are undistorted); everything else is COLMAP's default, the same for every input,
-so the inputs differ only by their images.  The mapper's random seed is fixed, so a run repeats.
+incremental mapper, on the CPU.  The images share one PINHOLE camera with the given intrinsics, held fixed in
+bundle adjustment; everything else is COLMAP's default, and the mapper's seed is fixed, so a run repeats.
 """
 
 from __future__ import annotations

@@ -74,10 +74,8 @@ def dataset_sequences(root, *, max_frames: int | None = None, stride: int = 1) -
 
 
 def make_inputs(sequence: dict, inputs, fusion_model=None) -> dict:
-    """input name -> (N, H, W, C) uint8 images of `sequence` (C = 3, or 1 for `nir`).
-
-    fusion_model: an `ImageFusionModel` for `learned` (required when `inputs` has it).
-    """
+    """input name -> (N, H, W, C) uint8 images of `sequence` (C = 3, or 1 for `nir`); `fusion_model`: the
+    `ImageFusionModel` that `learned` needs."""
     bad = [name for name in inputs if name not in INPUTS]
     if bad:
         raise ValueError(f"inputs must be among {INPUTS}, got {bad}")
