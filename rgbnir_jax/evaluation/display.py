@@ -32,12 +32,9 @@ def prediction_range(disparity) -> tuple[float, float] | None:
 
 
 def disparity_range(*disparities, ground_truth=None) -> tuple[float, float]:
-    """(lo, hi) in px for a colour map of the `disparities` ((H, W) arrays, NaN / inf unknown), hi > lo.
-
-    Where `ground_truth` has finite values: its 1st..99th percentiles (dense or sparse alike).  Else the median
-    over the maps of each one's `prediction_range`; (0, 1) when nothing is finite.  A flat range is widened to
-    1 px.
-    """
+    """(lo, hi) in px, hi > lo, for a colour map of the (H, W) `disparities` (NaN / inf unknown): the finite
+    `ground_truth`'s 1st..99th percentiles, else the median of the maps' `prediction_range`s, else (0, 1); a
+    flat range is widened to 1 px."""
     truth = _finite(ground_truth) if ground_truth is not None else np.zeros(0)
     if truth.size:
         lo, hi = (float(v) for v in np.percentile(truth, GT_PERCENTILES))

@@ -86,13 +86,9 @@ def _sceneflow_files(dataset: Any) -> list[list[pathlib.Path]]:
 
 
 def frame_files(dataset: Any) -> list[list[pathlib.Path]] | None:
-    """Per item, the files its reading depends on (some may be missing: their absence counts), or None.
-
-    Released layout: every file in the frame's folder and the sequence's HDF5 file (so an HDF5 that changes
-    changes every frame it holds); Middlebury / ETH3D: every file of the scene folder; KITTI: the two views,
-    the disparity and both calibration files the reader may take; SceneFlow: the frame's files and the
-    scene's camera data.
-    """
+    """Per item, the files its reading depends on (a missing one counts too), or None: released layout, the
+    frame's folder and the sequence's HDF5 file; Middlebury / ETH3D, the scene folder; KITTI, the views, the
+    disparity and both calibration files the reader may take; SceneFlow, the frame's files and camera data."""
     inner = getattr(dataset, "dataset", None)
     if inner is not None and hasattr(dataset, "count"):
         files = frame_files(inner)

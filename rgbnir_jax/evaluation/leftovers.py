@@ -38,11 +38,8 @@ def entries(path) -> set[str]:
 
 
 def remove_leftovers(out, before: set[str], created: list[pathlib.Path]) -> bool:
-    """Take out of `out` what a run that wrote no record added (module doc); True when it did.
-
-    `before`: the names `out` held before the run (`entries`); `created`: the folders the run created
-    (`missing_folders` before it).  Does nothing when `out/frames.jsonl` holds a record.
-    """
+    """Take out of `out` what a run that wrote no record added; True when it did.  `before`: the names `out` held
+    before the run (`entries`); `created`: the folders it created (`missing_folders` before it)."""
     out = pathlib.Path(out)
     records = out / FRAMES_FILE
     if not out.is_dir() or (records.is_file() and records.stat().st_size):

@@ -63,8 +63,7 @@ def _label(name: str) -> str:
 
 
 def paper_rule_values(results: dict, condition: str, name: str) -> dict | None:
-    """This run's numbers for `name` in `condition` under the paper's rule, or None (not run there, or
-    records without the no-cap statistics)."""
+    """This run's numbers for `name` in `condition` under the paper's rule, or None (not run, or older records)."""
     return results.get(condition, {}).get(name, {}).get(PAPER_RULE_KEY)
 
 

@@ -93,8 +93,8 @@ def drop_changed(out: pathlib.Path, records: list[dict], fingerprints, names, sa
 
 
 class Progress:
-    """What the records say: per frame index the methods with a record (`*`: the frame is unreadable), and
-    per method the statistics of its results so far, for the progress bar's running numbers."""
+    """What the records say: per frame index the methods with a record (`*`: unreadable), and per method the
+    statistics of its results so far (the progress bar's running numbers)."""
 
     def __init__(self, records: list[dict] = ()):
         self.done: dict[int, set] = {}
@@ -120,8 +120,8 @@ class Progress:
         return sum(1 for i in range(n) if not self.todo(i, methods))
 
     def postfix(self, methods: list[Method]) -> str:
-        """Running pooled numbers of the first five methods: `raft-rgb 0.85 px EPE` (disparity end-point
-        error where there is dense ground truth), else `raft-rgb 6.70 m RMSE` (depth RMSE)."""
+        """Running pooled numbers of the first five methods: `raft-rgb 0.85 px EPE` with dense ground truth, else
+        `raft-rgb 6.70 m RMSE` (depth)."""
         out = []
         for m in methods[:5]:
             r = self.running.get(m.name)

@@ -80,10 +80,9 @@ def evaluate(dataset, runner: MethodRunner, methods: list[Method], out, *, ident
     frame order.
 
     Args:
-      dataset: `len()` and `[i]` -> item of the data contract (`rgbnir_jax.data.open_dataset`, or
-        `ProceduralSequence`); an item that raises (DataError, OSError, ValueError) is counted as unreadable.
+      dataset: `len()` and `[i]` -> item of the data contract; an item that raises (DataError, OSError,
+        ValueError) is counted as unreadable.
       runner: computes disparities (methods it lacks weights for must be filtered out before).
-      methods: the methods to run.
       out: output folder.  identity: names the dataset in `run.json`.  fresh: discard earlier records.
       on_frame: called as `on_frame(frame, input_cache)` on each loaded frame (e.g. to export fused images);
         when given, frames whose results are all there are still loaded.
