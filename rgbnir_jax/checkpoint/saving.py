@@ -124,12 +124,9 @@ def _staged_folder(path: pathlib.Path) -> Iterator[pathlib.Path]:
 
 def save_variables(path: str | os.PathLike, variables: Any, metadata: Mapping[str, Any] | None = None, *,
                    half: bool = False, overwrite: bool = False) -> pathlib.Path:
-    """Save a variables tree to `path` in the format its suffix names (module doc); returns the path.
-
-    `metadata` (JSON-able, e.g. the architecture) comes back from `read_metadata`, with `digest` added.
-    `half` stores float32 tensors as float16 (`.npz` and `.safetensors`; loaders widen them to float32).
-    Raises ValueError before writing anything when the suffix is unknown or the target is not replaceable.
-    """
+    """Save a variables tree to `path` in the format its suffix names (module doc); returns the path.  `metadata`
+    (JSON-able) comes back from `read_metadata` with `digest` added; `half` stores float32 tensors as float16
+    (files only).  ValueError before anything is written for an unknown suffix or a target not replaceable."""
     path = pathlib.Path(path).absolute()
     fmt = save_format(path)
     check_target(path, overwrite)

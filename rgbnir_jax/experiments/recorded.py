@@ -1,6 +1,5 @@
 """What the experiment commands record in their output folder and compare on a rerun: a training config's
-settings (what changes numbers) and the differences between two records (one line each, so that a rerun with
-other settings is refused saying what differs)."""
+settings and the differences between two records, one line each (a rerun with other settings names them)."""
 
 from __future__ import annotations
 

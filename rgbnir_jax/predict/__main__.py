@@ -107,8 +107,7 @@ def _load(loader, path: str, flag: str, method: str, **options):
 
 
 class Predictor(NamedTuple):
-    """The chosen method: `fn(pair) -> (H, W) disparity` (px), the run's settings (`resume.run_settings`), and
-    the weights used, {flag: path}."""
+    """The chosen method: `fn(pair) -> (H, W) disparity` (px), its `resume.run_settings`, the weights {flag: path}."""
 
     fn: Callable
     settings: dict

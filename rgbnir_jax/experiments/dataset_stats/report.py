@@ -65,8 +65,7 @@ def _range(s: dict) -> str:
 
 
 def summary_markdown(summary: dict) -> str:
-    """The summary as markdown: totals, the tables per condition and per sequence, each field's range or why
-    it is missing, and the figures."""
+    """The summary as markdown: totals, frames per condition and sequence, each field's range or its absence."""
     n = summary["frames"]
     lines = [f"# Dataset statistics: {summary['root']}", "",
              f"{n} frames in {len(summary['frames_per_sequence'])} sequence(s).", "",

@@ -36,8 +36,7 @@ def _epe(results: dict, condition: str, method: str):
 
 
 def claims(results: dict) -> dict:
-    """{"claims": [{"claim", "condition", "holds", "values"}]}: one entry per claim and condition (module doc);
-    a claim whose numbers are missing does not hold."""
+    """{"claims": [{"claim", "condition", "holds", "values"}]} per claim and condition (missing numbers: no)."""
     out = []
     conditions = [c for c in CONDITIONS if c in results]
     for method, rivals in SGBM_RIVALS.items():
@@ -123,9 +122,8 @@ CHECK_METHODS = LEARNED
 
 
 def demo_check(records: list[dict], results: dict, sequence: dict, *, made_by: str) -> dict:
-    """`checkpoints/demo/check.json`'s content: the learned methods' EPE per condition over the whole sequence
-    (the README's table of the demo weights, from `results`) and on `CHECK_FRAMES` (from the eval's per-frame
-    `records`), which the weights test recomputes.  `sequence`: the `ProceduralSequence` arguments."""
+    """`checkpoints/demo/check.json`: the learned methods' EPE per condition (the README's table, from `results`)
+    and on `CHECK_FRAMES` (from the per-frame `records`); `sequence`: the `ProceduralSequence` arguments."""
     frames = {}
     for r in records:
         if r.get("kind") == "result" and r["frame_id"] in CHECK_FRAMES and r["method"] in CHECK_METHODS:

@@ -85,13 +85,9 @@ def _top_view(model: SparseModel, truth: np.ndarray | None):
 
 
 def plot_clouds(path, clouds: dict, truths: dict) -> pathlib.Path:
-    """Draw the sparse clouds side by side and save a PNG.
-
-    clouds: condition -> {input: SparseModel}; truths: condition -> {input: (R, 3) true centres of that
-    model's registered images, or None}.  Points are drawn from above (x right, z forward, scene unit; in the
-    true frame after the Sim(3) alignment when the path is known, else in the model's own), with the
-    reconstructed camera centres in red and the true path in black.
-    """
+    """Draw the sparse clouds (condition -> {input: SparseModel}) side by side from above (x, z; in the true frame
+    after the Sim(3) alignment where `truths` gives the registered images' (R, 3) true centres), the camera
+    centres in red and the true path in black, as the PNG `path`."""
     plt = pyplot()
     conditions = list(clouds)
     inputs = list(dict.fromkeys(name for row in clouds.values() for name in row))
