@@ -201,8 +201,8 @@ def test_the_recipes_paper_start_takes_the_stereo_checkpoints_fnet(raft_state, t
 
 def test_the_recipe_uses_the_papers_encoder_and_the_demos_their_weights():
     assert load_config("image_fusion").image_fusion.encoder_norm == "instance"
-    for name in ("ordering_image_fusion", "demo_image_fusion"):  # as the committed weights were trained
-        assert load_config(name).image_fusion.encoder_norm == "batch", name
+    assert load_config("ordering_image_fusion").image_fusion.encoder_norm == "instance"  # the next demo weights
+    assert load_config("demo_image_fusion").image_fusion.encoder_norm == "batch"  # as the committed ones were trained
 
 
 def test_a_checkpoint_start_must_have_the_configs_encoder(tmp_path):
