@@ -8,15 +8,20 @@ import pytest
 from configs.ordering_recipe import ARCHITECTURE, SIZE
 from rgbnir_jax.evaluation.sequence import DEFAULT_SIZE
 from rgbnir_jax.experiments.ordering import experiment as ordering
-from rgbnir_jax.experiments.ordering.report import claims, write_table
+from rgbnir_jax.experiments.ordering.report import claims, real_pairs_claim, write_table
 from rgbnir_jax.training.config import validate
 
 
-def _results(epe: dict) -> dict:
-    """aggregate()'s layout from {condition: {method: epe}}."""
-    table = {c: {m: {"disp_mae": v, "disp_bad1": v / 10, "disp_bad3": v / 20} for m, v in row.items()}
-             for c, row in epe.items()}
-    table["all"] = {m: {"disp_mae": sum(epe[c][m] for c in epe) / len(epe)} for m in next(iter(epe.values()))}
+def _results(epe: dict, failures: dict | None = None) -> dict:
+    """aggregate()'s layout from {condition: {method: epe}}: the paper rule's depth RMSE 5 x the EPE (m), and
+    `failures` {method: count} over all (default: 3 each)."""
+    rule = lambda v: {"depth_rmse": 5 * v}
+    table = {c: {m: {"disp_mae": v, "disp_bad1": v / 10, "disp_bad3": v / 20, "paper_rule": rule(v)}
+                 for m, v in row.items()} for c, row in epe.items()}
+    methods = next(iter(epe.values()))
+    table["all"] = {m: {"disp_mae": sum(epe[c][m] for c in epe) / len(epe)} for m in methods}
+    for m, row in table["all"].items():
+        row["paper_rule"] = dict(rule(row["disp_mae"]), depth_failures=(failures or {}).get(m, 3))
     return table
 
 
@@ -26,17 +31,29 @@ GOOD = {"raft-rgb": 1.0, "raft-learned": 0.8, "feature-fusion": 0.6, "sgbm-rgb":
 
 def test_claims_hold_when_learned_beat_sgbm_and_the_dark_order_is_the_papers():
     checked = claims(_results({"day": dict(GOOD), "night": dict(GOOD), "dark-indoor": dict(GOOD)}))["claims"]
-    assert len(checked) == 3 * 3 + 2 and all(c["holds"] for c in checked)
+    assert len(checked) == 2 * (3 * 3 + 2) + 1 and all(c["holds"] for c in checked)
+    assert {c["metric"] for c in checked} == {"EPE", "depth RMSE", "failures"}
 
 
 def test_claims_name_each_failure():
     night = dict(GOOD, **{"feature-fusion": 1.3})  # worse than SGBM on the learned fusion (1.2) and the rest
     checked = claims(_results({"day": dict(GOOD), "night": night}))["claims"]
-    failed = {(c["claim"], c["condition"]) for c in checked if not c["holds"]}
-    assert failed == {("feature-fusion beats sgbm-nir / sgbm-channel-sum / sgbm-learned", "night"),
-                      ("feature-fusion < raft-learned < raft-rgb", "night")}
+    failed = {(c["claim"], c["condition"], c["metric"]) for c in checked if not c["holds"]}
+    assert failed == {(claim, "night", metric) for metric in ("EPE", "depth RMSE")
+                      for claim in ("feature-fusion beats sgbm-nir / sgbm-channel-sum / sgbm-learned",
+                                    "feature-fusion < raft-learned < raft-rgb")}
     missing = claims(_results({"night": {k: v for k, v in GOOD.items() if k != "raft-learned"}}))["claims"]
     assert not [c for c in missing if c["claim"].startswith("feature-fusion <")][0]["holds"]
+    more = claims(_results({"night": dict(GOOD)}, failures={"feature-fusion": 118, "raft-rgb": 11}))["claims"]
+    assert [(c["metric"], c["values"]) for c in more if not c["holds"]] == [
+        ("failures", {"feature-fusion": 118.0, "raft-rgb": 11.0})]
+
+
+def test_real_pairs_claim_allows_twice_sgbms_error():
+    bench = lambda raft, sgbm: {"all": {"raft-rgb": {"bench_epe": raft}, "sgbm-rgb": {"bench_epe": sgbm}}}
+    assert real_pairs_claim(bench(1.4, 0.75))["claims"][0]["holds"]
+    assert not real_pairs_claim(bench(1.6, 0.75))["claims"][0]["holds"]
+    assert not real_pairs_claim({"all": {"sgbm-rgb": {"bench_epe": 0.75}}})["claims"][0]["holds"]
 
 
 def test_table_lists_every_method_and_claim(tmp_path):
@@ -115,7 +132,9 @@ def test_configs_train_at_the_evaluation_scale(tmp_path):
 @pytest.mark.slow  # three trainings and an evaluation: minutes
 def test_quick_run_end_to_end(tmp_path):
     checked = ordering.run(tmp_path, quick=True, progress=False)
-    assert len(checked["claims"]) == 3 * 4 + 2
+    assert len(checked["claims"]) == 2 * (3 * 4 + 2) + 1
+    assert list(checked["sequences"]) == ["seed 1"] and checked["real"] is None
+    assert (tmp_path / "eval-seed1" / "run.json").exists() and "## seed 1" in (tmp_path / "table.md").read_text()
     for name in ("table.md", "table.json", "ordering.png", "ordering.json"):
         assert (tmp_path / name).exists(), name
     assert sorted(p.name for p in (tmp_path / "weights").iterdir()) == [

@@ -2,13 +2,14 @@
 
 Trains (or resumes) the three demo models on the project's own renders (`configs/ordering_*.py`), in order (the
 image fusion runs through the trained RAFT-Stereo, the feature fusion starts from it), evaluates them beside SGBM
-on the default `ProceduralSequence()` and checks the paper's two claims (`report.claims`).  Files under `--out`
+on the default `ProceduralSequence()` and on the sequences of `OTHER_SEEDS`, checks the paper's claims
+(`report.claims`) on each, and with `--real DIR` scores RAFT-Stereo on RGB against SGBM on real RGB pairs.  Files under `--out`
 (one writer at a time):
 - `ordering.json`: the resolved training configs and the evaluation's settings; a rerun with other settings is
   refused naming what differs, unless `--fresh` (removes what this command wrote) or `--retrain MODEL ...`
   names the models whose configs changed (their runs, those trained from them and the evaluation are redone).
 - `<model>/`: the training run (`train.py`'s workdir); `weights/<model>.npz`: its weights (float16).
-- `eval/`: the evaluation (it resumes too); `table.md`, `table.json`, `ordering.png`: the results and claims.
+- `eval/`, `eval-seed<N>/`, `eval-real/`: the evaluations (they resume too); `table.md`, `table.json`, `ordering.png`: the results and claims.
 `--publish` copies the weights to `checkpoints/demo/` with `check.json` (`report.demo_check`).
 """
 
@@ -21,13 +22,15 @@ import shutil
 import sys
 
 from rgbnir_jax.cli import run_command
+from rgbnir_jax.data import open_dataset
 from rgbnir_jax.evaluation.checkpoints import load_models
 from rgbnir_jax.evaluation.methods import MethodRunner, select_methods
 from rgbnir_jax.evaluation.report import aggregate
 from rgbnir_jax.evaluation.runner import evaluate
 from rgbnir_jax.evaluation.sequence import DEFAULT_SIZE, ProceduralSequence
 from rgbnir_jax.experiments.recorded import config_settings, differences
-from rgbnir_jax.experiments.ordering.report import claims, demo_check, write_figure, write_table
+from rgbnir_jax.experiments.ordering.report import (REAL_METHODS, claims, demo_check, real_pairs_claim,
+                                                    write_figure, write_table)
 from rgbnir_jax.files.atomic import write_atomically
 from rgbnir_jax.files.folder_lock import hold_folder
 from rgbnir_jax.inference import DEMO_WEIGHTS
@@ -43,7 +46,14 @@ DEPENDS_ON = {"image_fusion": ("raft_stereo",), "feature_fusion": ("raft_stereo"
 EVAL_KEYS = {"raft_stereo": "raft", "image_fusion": "image_fusion", "feature_fusion": "feature_fusion"}
 METHODS = ("raft-rgb", "raft-learned", "feature-fusion", "sgbm-rgb", "sgbm-nir", "sgbm-channel-sum", "sgbm-learned")
 STATE_FILE = "ordering.json"
+OTHER_SEEDS = (11, 12, 13)  # further sequences of the generator: other scenes, the same lightings and size
+QUICK_SEEDS = (1,)
 DEMO_CHECK = DEMO_WEIGHTS["raft_stereo"].parent / "check.json"  # the numbers tests/test_demo_weights.py recomputes
+
+
+def evaluations(out: pathlib.Path) -> list[str]:
+    """The folders of this command's evaluations under `out`."""
+    return ["eval", *(p.name for p in sorted(out.glob("eval-*")) if p.is_dir())]
 
 
 def model_configs(out: pathlib.Path, *, quick: bool = False, progress: bool = True) -> dict:
@@ -93,7 +103,7 @@ def prepare_out(out: pathlib.Path, state: dict, fresh: bool, retrain=()) -> list
     out.mkdir(parents=True, exist_ok=True)
     path = out / STATE_FILE
     if fresh:
-        for name in (*MODELS, "weights", "eval"):
+        for name in (*MODELS, "weights", *evaluations(out)):
             shutil.rmtree(out / name, ignore_errors=True)
         for name in (STATE_FILE, "table.md", "table.json", "ordering.png"):
             (out / name).unlink(missing_ok=True)
@@ -119,8 +129,8 @@ def prepare_out(out: pathlib.Path, state: dict, fresh: bool, retrain=()) -> list
             print(f"{model}: removing its earlier run in {out / model} (--retrain)", file=sys.stderr)
             shutil.rmtree(out / model, ignore_errors=True)
             (out / "weights" / f"{model}.npz").unlink(missing_ok=True)
-        if removed:
-            shutil.rmtree(out / "eval", ignore_errors=True)  # scored with the old weights
+        for name in evaluations(out) if removed else ():  # scored with the old weights
+            shutil.rmtree(out / name, ignore_errors=True)
     write_atomically(path, json.dumps(state, indent=1))
     return removed
 
@@ -135,21 +145,26 @@ def train_model(out: pathlib.Path, model: str, config) -> pathlib.Path:
     return extract(work, out / "weights" / f"{model}.npz", half=True, overwrite=True)
 
 
-def evaluate_models(out: pathlib.Path, weights: dict, settings: dict, *, progress: bool) -> tuple[list, dict]:
-    """Evaluate the trained models and SGBM on the sequence of `settings`; returns the per-frame records and
-    `aggregate`'s table."""
-    models, _ = load_models({EVAL_KEYS[m]: p for m, p in weights.items()}, set(EVAL_KEYS.values()))
-    size = {"size": tuple(settings["size"])} if settings["size"] else {}
-    sequence = ProceduralSequence(settings["frames_per_condition"], seed=settings["seed"], **size)
-    records = evaluate(sequence, MethodRunner(models), select_methods(settings["methods"]), out / "eval",
-                       identity=sequence.describe(), progress=progress,
-                       say=lambda line: print(line, file=sys.stderr))
+def evaluate_models(out: pathlib.Path, models: dict, dataset, methods, folder: str, *, identity: str,
+                    progress: bool) -> tuple[list, dict]:
+    """Evaluate `models` (`load_models`'s) and SGBM with `methods` on `dataset` into `out/folder`; returns the
+    per-frame records and `aggregate`'s table."""
+    records = evaluate(dataset, MethodRunner(models), select_methods(methods), out / folder, identity=identity,
+                       progress=progress, say=lambda line: print(line, file=sys.stderr))
     return records, aggregate(records)
 
 
-def run(out, *, quick: bool = False, fresh: bool = False, retrain=(), publish: bool = False,
+def sequence_of(settings: dict, seed: int) -> ProceduralSequence:
+    """The evaluation sequence of `settings` drawn from `seed`."""
+    size = {"size": tuple(settings["size"])} if settings["size"] else {}
+    return ProceduralSequence(settings["frames_per_condition"], seed=seed, **size)
+
+
+def run(out, *, quick: bool = False, fresh: bool = False, retrain=(), publish: bool = False, real=None,
         progress: bool = True) -> dict:
-    """Run the experiment into `out` (module doc); returns the claims (`report.claims`)."""
+    """Run the experiment into `out` (module doc); returns the default sequence's claims (`report.claims`) with
+    `sequences` (each other seed's) and `real` (`report.real_pairs_claim` on the RGB benchmark folder `real`,
+    or None)."""
     if publish and quick:
         raise ValueError("--publish: a --quick run's weights are a smoke test, not demo weights")
     out = pathlib.Path(out)
@@ -159,9 +174,23 @@ def run(out, *, quick: bool = False, fresh: bool = False, retrain=(), publish: b
         prepare_out(out, {"models": {m: config_settings(c) for m, c in configs.items()}, "eval": settings}, fresh,
                     retrain)
         weights = {m: train_model(out, m, configs[m]) for m in MODELS}
-        records, results = evaluate_models(out, weights, settings, progress=progress)
+        models, _ = load_models({EVAL_KEYS[m]: p for m, p in weights.items()}, set(EVAL_KEYS.values()))
+        default = sequence_of(settings, settings["seed"])
+        records, results = evaluate_models(out, models, default, settings["methods"], "eval",
+                                           identity=default.describe(), progress=progress)
         checked = claims(results)
-        print(write_table(out, results, checked, configs))
+        sequences = {}
+        for seed in (QUICK_SEEDS if quick else OTHER_SEEDS):
+            sequence = sequence_of(settings, seed)
+            other = evaluate_models(out, models, sequence, settings["methods"], f"eval-seed{seed}",
+                                    identity=sequence.describe(), progress=progress)[1]
+            sequences[f"seed {seed}"] = (other, claims(other))
+        real_pairs = None
+        if real is not None:
+            bench = evaluate_models(out, models, open_dataset(real), REAL_METHODS, "eval-real",
+                                    identity=f"data {pathlib.Path(real).resolve()}", progress=progress)[1]
+            real_pairs = (bench, real_pairs_claim(bench))
+        print(write_table(out, results, checked, configs, sequences=sequences, real=real_pairs))
         write_figure(out, results, {m: out / m / "metrics.jsonl" for m in MODELS})
     if publish:
         for model, path in weights.items():
@@ -171,7 +200,8 @@ def run(out, *, quick: bool = False, fresh: bool = False, retrain=(), publish: b
                     "size": settings["size"] or list(DEFAULT_SIZE), "seed": settings["seed"]}
         check = demo_check(records, results, sequence, made_by=f"{PROG} --publish")
         DEMO_CHECK.write_text(json.dumps(check, indent=1) + "\n")
-    return checked
+    return {**checked, "sequences": {n: c for n, (_, c) in sequences.items()},
+            "real": None if real_pairs is None else real_pairs[1]}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -183,6 +213,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--retrain", nargs="+", default=[], metavar="MODEL", choices=MODELS,
                    help="train these models again (and those trained from them) where their configs changed; "
                         "the other runs are kept, and the same command resumes")
+    p.add_argument("--real", metavar="DIR", help="also score RAFT-Stereo on RGB and SGBM on this RGB stereo benchmark "
+                   "folder (Middlebury, ETH3D, KITTI layouts: data/README.md; e.g. benchmarks.middlebury2003's)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--debug", action="store_true", help="full tracebacks")
     return p
@@ -193,7 +225,7 @@ def main(argv=None) -> int:
 
     def body() -> int:
         run(args.out, quick=args.quick, fresh=args.fresh, retrain=args.retrain, publish=args.publish,
-            progress=not args.no_progress)
+            real=args.real, progress=not args.no_progress)
         return 0
     return run_command(PROG, body, debug=args.debug,
                        interrupted=lambda: f"rerun the same command to resume into {args.out}")

@@ -1,11 +1,14 @@
 """The ordering experiment's claims, table and figure (`experiment.py` runs the models).
 
-`claims(results)` checks, in disparity EPE on `evaluation.report.aggregate`'s table:
+`claims(results)` checks, on `evaluation.report.aggregate`'s table, in disparity EPE and in depth RMSE at the
+LiDAR points under the paper's rule (no depth cap, failed predictions counted apart):
 1. each learned method beats SGBM on the same input in every lighting condition (RAFT-Stereo on RGB against
    SGBM on RGB, on the learned fusion against SGBM on it, the feature fusion against the best SGBM on an input
    made from both sensors: NIR, channel sum, learned fusion);
 2. in the dark (night, dark indoor): feature fusion < learned image fusion < RAFT-Stereo on RGB, the paper's
-   ordering (Table 1, depth RMSE 6.747 < 7.567 < 8.943 m).
+   ordering (Table 1, depth RMSE 6.747 < 7.567 < 8.943 m);
+3. the feature fusion fails (no valid depth) at no more LiDAR points than RAFT-Stereo on RGB.
+`real_pairs_claim` checks RAFT-Stereo on RGB against SGBM on real RGB pairs (the benchmark's EPE, at most 2x).
 `demo_check` is what `--publish` stores beside the demo weights, which `tests/test_demo_weights.py` recomputes.
 """
 
@@ -18,8 +21,9 @@ import numpy as np
 
 from rgbnir_jax.contract import CONDITIONS
 from rgbnir_jax.evaluation.figures import pyplot
+from rgbnir_jax.evaluation.paper_tables import PAPER_RULE_KEY
 
-__all__ = ["claims", "write_table", "write_figure", "demo_check", "LEARNED", "DARK"]
+__all__ = ["claims", "real_pairs_claim", "write_table", "write_figure", "demo_check", "LEARNED", "DARK"]
 
 LEARNED = ("raft-rgb", "raft-learned", "feature-fusion")
 SGBM_RIVALS = {"raft-rgb": ("sgbm-rgb",), "raft-learned": ("sgbm-learned",),
@@ -35,23 +39,41 @@ def _epe(results: dict, condition: str, method: str):
     return None if value is None or value != value else float(value)
 
 
+def _paper_rule(results: dict, condition: str, method: str, key: str):
+    value = results.get(condition, {}).get(method, {}).get(PAPER_RULE_KEY, {}).get(key)
+    return None if value is None or value != value else float(value)
+
+
+def _rmse(results: dict, condition: str, method: str):
+    return _paper_rule(results, condition, method, "depth_rmse")
+
+
+METRICS = {"EPE": _epe, "depth RMSE": _rmse}  # disparity EPE (px); depth RMSE at the LiDAR points (m, paper rule)
+
+
 def claims(results: dict) -> dict:
-    """{"claims": [{"claim", "condition", "holds", "values"}]} per claim and condition (missing numbers: no)."""
+    """{"claims": [{"claim", "condition", "metric", "holds", "values"}]} per claim, condition and metric
+    (missing numbers: no), and the failures claim over all conditions."""
     out = []
     conditions = [c for c in CONDITIONS if c in results]
-    for method, rivals in SGBM_RIVALS.items():
-        for c in conditions:
-            ours = _epe(results, c, method)
-            theirs = {r: _epe(results, c, r) for r in rivals if _epe(results, c, r) is not None}
-            best = min(theirs.values()) if theirs else None
-            out.append({"claim": f"{method} beats {' / '.join(rivals)}", "condition": c,
-                        "holds": ours is not None and best is not None and ours < best,
-                        "values": {method: ours, **theirs}})
-    for c in [c for c in DARK if c in results]:
-        values = {m: _epe(results, c, m) for m in ("feature-fusion", "raft-learned", "raft-rgb")}
-        v = list(values.values())
-        out.append({"claim": "feature-fusion < raft-learned < raft-rgb", "condition": c,
-                    "holds": None not in v and v[0] < v[1] < v[2], "values": values})
+    for metric, value in METRICS.items():
+        for method, rivals in SGBM_RIVALS.items():
+            for c in conditions:
+                ours = value(results, c, method)
+                theirs = {r: value(results, c, r) for r in rivals if value(results, c, r) is not None}
+                best = min(theirs.values()) if theirs else None
+                out.append({"claim": f"{method} beats {' / '.join(rivals)}", "condition": c, "metric": metric,
+                            "holds": ours is not None and best is not None and ours < best,
+                            "values": {method: ours, **theirs}})
+        for c in [c for c in DARK if c in results]:
+            values = {m: value(results, c, m) for m in ("feature-fusion", "raft-learned", "raft-rgb")}
+            v = list(values.values())
+            out.append({"claim": "feature-fusion < raft-learned < raft-rgb", "condition": c, "metric": metric,
+                        "holds": None not in v and v[0] < v[1] < v[2], "values": values})
+    failures = {m: _paper_rule(results, "all", m, "depth_failures") for m in ("feature-fusion", "raft-rgb")}
+    out.append({"claim": "feature-fusion fails at no more LiDAR points than raft-rgb", "condition": "all",
+                "metric": "failures", "holds": None not in failures.values()
+                and failures["feature-fusion"] <= failures["raft-rgb"], "values": failures})
     return {"claims": out}
 
 
@@ -59,30 +81,78 @@ def _fmt(value, digits: int = 2) -> str:
     return "-" if value is None or value != value else f"{value:.{digits}f}"
 
 
-def write_table(out: pathlib.Path, results: dict, checked: dict, configs: dict) -> str:
-    """Write `table.md` and `table.json` under `out`; returns the markdown."""
+def write_table(out: pathlib.Path, results: dict, checked: dict, configs: dict, *, sequences: dict | None = None,
+                real: tuple[dict, dict] | None = None) -> str:
+    """Write `table.md` and `table.json` under `out`; returns the markdown.  `sequences`: {name: (results,
+    claims)} of other sequences, summarised; `real`: (results, `real_pairs_claim`) on real RGB pairs."""
     conditions = [c for c in CONDITIONS if c in results]
     methods = [m for m in LABELS if m in results.get("all", {})]
     trained = ", ".join(f"{m} {c.num_steps} steps on {c.data.crop[0]} x {c.data.crop[1]} crops"
                         for m, c in configs.items())
     lines = ["# The paper's ordering in miniature", "",
              f"Trained here ({trained}); evaluated on the default sequence. Disparity EPE (px, lower is better) per "
-             "condition, bad-1 / bad-3 (share of pixels off by 1 / 3 px or more) and depth RMSE (m) over all.", "",
-             "| method | " + " | ".join(conditions) + " | all | bad-1 | bad-3 | depth RMSE |",
-             "|---|" + "---:|" * (len(conditions) + 4)]
+             "condition, bad-1 / bad-3 (share of pixels off by 1 / 3 px or more), depth RMSE (m) at the LiDAR "
+             "points under the paper's rule and the points without a valid depth (failures), over all.", "",
+             "| method | " + " | ".join(conditions) + " | all | bad-1 | bad-3 | depth RMSE | failures |",
+             "|---|" + "---:|" * (len(conditions) + 5)]
     for m in methods:
         a = results["all"][m]
         lines.append(f"| {LABELS[m]} | " + " | ".join(_fmt(_epe(results, c, m)) for c in conditions)
                      + f" | {_fmt(a.get('disp_mae'))} | {_fmt(a.get('disp_bad1'), 3)} | {_fmt(a.get('disp_bad3'), 3)}"
-                     f" | {_fmt(a.get('depth_rmse'), 3)} |")
-    lines += ["", "| claim | condition | holds | EPE (px) |", "|---|---|---|---|"]
-    for c in checked["claims"]:
-        values = ", ".join(f"{k} {_fmt(v)}" for k, v in c["values"].items())
-        lines.append(f"| {c['claim']} | {c['condition']} | {'yes' if c['holds'] else 'no'} | {values} |")
+                     f" | {_fmt(_rmse(results, 'all', m), 3)} | {_fmt(_paper_rule(results, 'all', m, 'depth_failures'), 0)} |")
+    lines += ["", *_claim_rows(checked["claims"])]
+    for name, (other, other_claims) in (sequences or {}).items():
+        lines += ["", f"## {name}", "", *_summary_rows(other), "", *_claim_rows(other_claims["claims"])]
+    if real is not None:
+        lines += ["", "## Real RGB pairs", "", *_real_rows(*real)]
     text = "\n".join(lines) + "\n"
     (out / "table.md").write_text(text)
-    (out / "table.json").write_text(json.dumps({"results": results, **checked}, indent=1))
+    extra = {"sequences": {n: {"results": r, **c} for n, (r, c) in (sequences or {}).items()},
+             "real": None if real is None else {"results": real[0], **real[1]}}
+    (out / "table.json").write_text(json.dumps({"results": results, **checked, **extra}, indent=1))
     return text
+
+
+def _claim_rows(checked: list) -> list[str]:
+    rows = ["| claim | condition | metric | holds | values |", "|---|---|---|---|---|"]
+    for c in checked:
+        values = ", ".join(f"{k} {_fmt(v)}" for k, v in c["values"].items())
+        rows.append(f"| {c['claim']} | {c['condition']} | {c.get('metric', 'EPE')} | "
+                    f"{'yes' if c['holds'] else 'no'} | {values} |")
+    return rows
+
+
+def _summary_rows(results: dict) -> list[str]:
+    """EPE (px) and depth RMSE (m, paper rule) in the dark and over all, and the failed LiDAR points."""
+    rows = ["| method | EPE night | EPE dark indoor | EPE all | RMSE night | RMSE dark indoor | RMSE all | failures |",
+            "|---|" + "---:|" * 7]
+    for m in [m for m in LABELS if m in results.get("all", {})]:
+        cells = [_fmt(_epe(results, c, m)) for c in (*DARK, "all")] + [_fmt(_rmse(results, c, m))
+                                                                          for c in (*DARK, "all")]
+        failures = _paper_rule(results, "all", m, "depth_failures")
+        rows.append(f"| {LABELS[m]} | " + " | ".join(cells) + f" | {_fmt(failures, 0)} |")
+    return rows
+
+
+REAL_METHODS = ("raft-rgb", "sgbm-rgb")
+REAL_FACTOR = 2.0  # RAFT-Stereo's EPE on real pairs at most this many times SGBM's
+
+
+def real_pairs_claim(results: dict) -> dict:
+    """{"claims": [...]}: RAFT-Stereo on RGB within `REAL_FACTOR` x SGBM's benchmark EPE over all pairs."""
+    epe = {m: results.get("all", {}).get(m, {}).get("bench_epe") for m in REAL_METHODS}
+    ok = None not in epe.values() and epe["raft-rgb"] <= REAL_FACTOR * epe["sgbm-rgb"]
+    return {"claims": [{"claim": f"raft-rgb EPE <= {REAL_FACTOR:g} x sgbm-rgb's", "condition": "all",
+                        "metric": "benchmark EPE", "holds": bool(ok), "values": epe}]}
+
+
+def _real_rows(results: dict, checked: dict) -> list[str]:
+    rows = ["| method | frames | EPE (px, non-occluded) | bad-2 | EPE (all pixels) |", "|---|---:|---:|---:|---:|"]
+    for m in REAL_METHODS:
+        a = results.get("all", {}).get(m, {})
+        rows.append(f"| {LABELS[m]} | {a.get('frames', 0)} | {_fmt(a.get('bench_epe'))} | "
+                    f"{_fmt(a.get('bench_bad'), 3)} | {_fmt(a.get('bench_epe_all'))} |")
+    return rows + ["", *_claim_rows(checked["claims"])]
 
 
 def _curve(path: pathlib.Path) -> tuple[list[int], list[float]]:
