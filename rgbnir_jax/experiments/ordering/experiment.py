@@ -3,13 +3,14 @@
 Trains (or resumes) the three demo models on the project's own renders (`configs/ordering_*.py`), in order (the
 image fusion runs through the trained RAFT-Stereo, the feature fusion starts from it), evaluates them beside SGBM
 on the default `ProceduralSequence()` and on the sequences of `OTHER_SEEDS`, checks the paper's claims
-(`report.claims`) on each, and with `--real DIR` scores RAFT-Stereo on RGB against SGBM on real RGB pairs.  Files under `--out`
-(one writer at a time):
+(`report.claims`) on each, and with `--real DIR` scores RAFT-Stereo on RGB against SGBM on real RGB pairs.
+Files under `--out` (one writer at a time):
 - `ordering.json`: the resolved training configs and the evaluation's settings; a rerun with other settings is
   refused naming what differs, unless `--fresh` (removes what this command wrote) or `--retrain MODEL ...`
   names the models whose configs changed (their runs, those trained from them and the evaluation are redone).
 - `<model>/`: the training run (`train.py`'s workdir); `weights/<model>.npz`: its weights (float16).
-- `eval/`, `eval-seed<N>/`, `eval-real/`: the evaluations (they resume too); `table.md`, `table.json`, `ordering.png`: the results and claims.
+- `eval/`, `eval-seed<N>/`, `eval-real/`: the evaluations (they resume too); `table.md`, `table.json`,
+  `ordering.png`: the results and claims.
 `--publish` copies the weights to `checkpoints/demo/` with `check.json` (`report.demo_check`).
 """
 
@@ -52,8 +53,9 @@ DEMO_CHECK = DEMO_WEIGHTS["raft_stereo"].parent / "check.json"  # the numbers te
 
 
 def evaluations(out: pathlib.Path) -> list[str]:
-    """The folders of this command's evaluations under `out`."""
-    return ["eval", *(p.name for p in sorted(out.glob("eval-*")) if p.is_dir())]
+    """The folders of this command's evaluations under `out` that exist (only names it writes)."""
+    names = ["eval", "eval-real", *(f"eval-seed{seed}" for seed in (*OTHER_SEEDS, *QUICK_SEEDS))]
+    return [name for name in names if (out / name).is_dir()]
 
 
 def model_configs(out: pathlib.Path, *, quick: bool = False, progress: bool = True) -> dict:
